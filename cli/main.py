@@ -1,0 +1,26 @@
+"""The ``idenet`` command: one typer app whose subcommands live in their own modules."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="idenet",
+    help="IDE-Net: label INTERACTION pairs, train, evaluate, export and analyse interaction models.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+
+def _register() -> None:
+    """Attach every subcommand module; each defines ``register(app)``."""
+    from cli import label_cmd
+
+    for module in (label_cmd,):
+        module.register(app)
+
+
+def main() -> None:
+    _register()
+    app()

@@ -1,0 +1,284 @@
+"""IDE-Net: a shared spatial-temporal encoder, the whether/when/what heads and the trajectory predictor.
+
+Notation follows the paper. A batch holds B pairs of T steps; each step has the two agents' raw features
+(:data:`idenet_infer.pairs.FEATURES`, recording coordinates) and a validity mask (pairs are padded at
+the end). The preprocessing (coordinate invariance, orientation, rotation normalization) is part of the
+model so that the exported ONNX graph reads raw coordinates: there is exactly one implementation of it.
+
+    X = preprocess(raw)                              # [B, T, 2, F]
+    Z = ST-Block^L(embed(X))                         # [B, T, 2, H], non-causal
+    h_t = mean over agents of Z_t                    # pair feature per step
+    p_when_t = sigmoid(MLP(h_t)),  p_what_t = softmax(MLP(h_t)),  p_whether = sigmoid(MLP(pool_t h_t))
+    fused_t = (1 - p_when_t) g_0(Y_t) + p_when_t sum_c p_what_t,c g_c(Y_t),  Y = causal ST-Block^L(embed(X))
+    future_t = MLP(fused_t)                          # next k positions of both agents
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from idenet_infer.pairs import FEATURES
+
+VARIANTS = ("mixed", "lstm", "transformer")
+
+
+@dataclass
+class ModelConfig:
+    """Architecture and preprocessing; saved in every checkpoint and the ONNX metadata."""
+
+    variant: str = "mixed"  # "mixed" (Transformer across agents, then LSTM), "lstm", "transformer"
+    hidden: int = 64
+    heads: int = 4
+    blocks: int = 2
+    dropout: float = 0.01
+    n_types: int = 3
+    horizon: int = 5  # k future steps predicted at every step
+    n_features: int = len(FEATURES)
+    # Preprocessing (paper section "Data Preprocessing"); the scales are fitted on the training set.
+    coordinate_invariance: bool = True  # origin at the mean of the two agents' initial positions
+    normalization: str = "rotation"  # "rotation": divide by sqrt(E[(x^2+y^2)/2]); "zscore": per axis
+    pos_scale: float = 1.0
+    vel_scale: float = 1.0
+    pos_mean: list[float] = field(default_factory=lambda: [0.0, 0.0])  # zscore ablation only
+    pos_std: list[float] = field(default_factory=lambda: [1.0, 1.0])
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r}; choose one of {', '.join(VARIANTS)}")
+        if self.hidden % self.heads:
+            raise ValueError(f"hidden ({self.hidden}) must be divisible by heads ({self.heads})")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PRESETS: dict[str, ModelConfig] = {
+    "small": ModelConfig(hidden=64, heads=4, blocks=1),
+    "paper": ModelConfig(hidden=384, heads=16, blocks=2),
+}
+
+
+def rotate(xy: Tensor, angle: Tensor) -> Tensor:
+    """Rotate the last-axis 2-vectors of ``xy`` [B, ...,2] by one angle per pair ``angle`` [B]."""
+    c, s = torch.cos(angle), torch.sin(angle)
+    shape = (-1,) + (1,) * (xy.dim() - 2)
+    c, s = c.view(shape), s.view(shape)
+    x, y = xy[..., 0], xy[..., 1]
+    return torch.stack([c * x - s * y, s * x + c * y], dim=-1)
+
+
+def preprocess(raw: Tensor, cfg: ModelConfig, angle: Tensor | None = None) -> Tensor:
+    """Raw recording-frame features [B,T,2,F] -> normalised network input [B,T,2,F].
+
+    Coordinate invariance subtracts the mean of the two agents' first positions (step 0 is always
+    valid: padding is at the end). ``angle`` rotates positions, velocities and headings together
+    (orientation invariance, training only). Then positions and velocities are scaled.
+    """
+    pos, vel, heading = raw[..., 0:2], raw[..., 2:4], raw[..., 4:6]
+    if cfg.coordinate_invariance:
+        pos = pos - pos[:, :1].mean(dim=2, keepdim=True)
+    if angle is not None:
+        pos, vel, heading = rotate(pos, angle), rotate(vel, angle), rotate(heading, angle)
+    if cfg.normalization == "zscore":
+        mean, std = pos.new_tensor(cfg.pos_mean), pos.new_tensor(cfg.pos_std)
+        pos = (pos - mean) / std
+    else:
+        pos = pos / cfg.pos_scale
+    return torch.cat([pos, vel / cfg.vel_scale, heading], dim=-1)
+
+
+class Attention(nn.Module):
+    """Multi-head self-attention over the token axis of [N, L, H]; ``allowed`` [N or 1, L, L] masks keys."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.heads = cfg.heads
+        self.qkv = nn.Linear(cfg.hidden, 3 * cfg.hidden)
+        self.out = nn.Linear(cfg.hidden, cfg.hidden)
+        self.dropout = cfg.dropout
+
+    def forward(self, x: Tensor, allowed: Tensor | None = None) -> Tensor:
+        N, L, H = x.shape
+        q, k, v = self.qkv(x).view(N, L, 3, self.heads, H // self.heads).permute(2, 0, 3, 1, 4)
+        mask = None if allowed is None else allowed.unsqueeze(1)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=self.dropout if self.training else 0)
+        return self.out(y.transpose(1, 2).reshape(N, L, H))
+
+
+class TransformerLayer(nn.Module):
+    """Pre-norm Transformer layer: x + Attn(LN x), then x + MLP(LN x), GELU."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.ln1, self.ln2 = nn.LayerNorm(cfg.hidden), nn.LayerNorm(cfg.hidden)
+        self.attn = Attention(cfg)
+        self.mlp = mlp(cfg.hidden, 4 * cfg.hidden, cfg.hidden, cfg.dropout)
+
+    def forward(self, x: Tensor, allowed: Tensor | None = None) -> Tensor:
+        x = x + self.attn(self.ln1(x), allowed)
+        return x + self.mlp(self.ln2(x))
+
+
+def mlp(d_in: int, d_hidden: int, d_out: int, dropout: float) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d_in, d_hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(d_hidden, d_out))
+
+
+def reverse_valid(x: Tensor, lengths: Tensor) -> Tensor:
+    """Reverse each sequence of [N, T, H] inside its valid length, leaving the padding in place.
+
+    This makes a backward LSTM padding-invariant without packed sequences (which ONNX lacks).
+    """
+    T = x.shape[1]
+    t = torch.arange(T, device=x.device).unsqueeze(0)
+    idx = torch.where(t < lengths.unsqueeze(1), lengths.unsqueeze(1) - 1 - t, t)
+    return x.gather(1, idx.unsqueeze(-1).expand_as(x))
+
+
+class TemporalLSTM(nn.Module):
+    """LSTM over time for every agent: bidirectional (non-causal) or forward only (causal)."""
+
+    def __init__(self, cfg: ModelConfig, causal: bool) -> None:
+        super().__init__()
+        self.causal = causal
+        size = cfg.hidden if causal else cfg.hidden // 2
+        self.forward_lstm = nn.LSTM(cfg.hidden, size, batch_first=True)
+        self.backward_lstm = None if causal else nn.LSTM(cfg.hidden, cfg.hidden - size, batch_first=True)
+        self.ln = nn.LayerNorm(cfg.hidden)
+
+    def forward(self, z: Tensor, lengths: Tensor) -> Tensor:
+        B, T, A, H = z.shape
+        seq = self.ln(z).permute(0, 2, 1, 3).reshape(B * A, T, H)
+        out, _ = self.forward_lstm(seq)
+        if self.backward_lstm is not None:
+            agent_lengths = lengths.repeat_interleave(A)
+            back, _ = self.backward_lstm(reverse_valid(seq, agent_lengths))
+            out = torch.cat([out, reverse_valid(back, agent_lengths)], dim=-1)
+        return z + out.view(B, A, T, H).permute(0, 2, 1, 3)
+
+
+class SpatialTransformer(nn.Module):
+    """Transformer across the two agents at every step: permutation-equivariant by construction."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.layer = TransformerLayer(cfg)
+
+    def forward(self, z: Tensor) -> Tensor:
+        B, T, A, H = z.shape
+        return self.layer(z.reshape(B * T, A, H)).view(B, T, A, H)
+
+
+class STBlock(nn.Module):
+    """One Spatial-Temporal Block of the chosen variant; output length equals input length."""
+
+    def __init__(self, cfg: ModelConfig, causal: bool) -> None:
+        super().__init__()
+        self.variant, self.causal = cfg.variant, causal
+        if cfg.variant == "transformer":
+            self.joint = TransformerLayer(cfg)
+        else:
+            self.spatial = SpatialTransformer(cfg) if cfg.variant == "mixed" else None
+            self.temporal = TemporalLSTM(cfg, causal)
+
+    def forward(self, z: Tensor, mask: Tensor, lengths: Tensor) -> Tensor:
+        if self.variant == "transformer":
+            return self._joint(z, mask)
+        if self.spatial is not None:
+            z = self.spatial(z)
+        else:  # LSTM only: each agent also reads the pair's mean, keeping agent-permutation symmetry
+            z = z + z.mean(dim=2, keepdim=True)
+        return self.temporal(z, lengths)
+
+    def _joint(self, z: Tensor, mask: Tensor) -> Tensor:
+        """Attention over all (step, agent) tokens, masked by padding and, if causal, by time."""
+        B, T, A, H = z.shape
+        step = torch.arange(T, device=z.device).repeat_interleave(A)
+        key_ok = mask.repeat_interleave(A, dim=1)  # [B, T*A]
+        allowed = key_ok.unsqueeze(1) | ~key_ok.unsqueeze(2)  # padded queries see everything: no NaN rows
+        if self.causal:
+            allowed = allowed & (step.unsqueeze(0) <= step.unsqueeze(1)).unsqueeze(0)
+        return self.joint(z.reshape(B, T * A, H), allowed).view(B, T, A, H)
+
+
+def positional_encoding(T: int, H: int, device: torch.device) -> Tensor:
+    """Sinusoidal encoding of the step index [T, H] (Vaswani et al.), for the Transformer-only variant."""
+    t = torch.arange(T, device=device, dtype=torch.float32).unsqueeze(1)
+    freq = torch.exp(torch.arange(0, H, 2, device=device, dtype=torch.float32) * (-math.log(10000.0) / H))
+    pe = torch.zeros(T, H, device=device)
+    pe[:, 0::2] = torch.sin(t * freq)
+    pe[:, 1::2] = torch.cos(t * freq)
+    return pe
+
+
+class Encoder(nn.Module):
+    """Embedding plus stacked ST-Blocks: [B,T,2,F] -> [B,T,2,H]."""
+
+    def __init__(self, cfg: ModelConfig, causal: bool) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.embed = nn.Linear(cfg.n_features, cfg.hidden)
+        self.blocks = nn.ModuleList(STBlock(cfg, causal) for _ in range(cfg.blocks))
+        self.ln = nn.LayerNorm(cfg.hidden)
+
+    def forward(self, x: Tensor, mask: Tensor, lengths: Tensor) -> Tensor:
+        z = self.embed(x)
+        if self.cfg.variant == "transformer":
+            z = z + positional_encoding(z.shape[1], z.shape[-1], z.device)[None, :, None, :]
+        for block in self.blocks:
+            z = block(z, mask, lengths)
+        return self.ln(z)
+
+
+class IDENet(nn.Module):
+    """The whole multi-task network; :meth:`tag` is the inference part that the ONNX graph holds."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        H, C = cfg.hidden, cfg.n_types
+        self.interaction = Encoder(cfg, causal=False)  # shared interaction feature extractor
+        self.when_head = mlp(H, H, 1, cfg.dropout)
+        self.what_head = mlp(H, H, C, cfg.dropout)
+        self.whether_head = mlp(2 * H, H, 1, cfg.dropout)
+        self.history = Encoder(cfg, causal=True)  # trajectory predictor's causal encoder
+        self.type_extractors = nn.ModuleList(mlp(2 * H, H, H, cfg.dropout) for _ in range(C + 1))
+        self.future_head = mlp(H, H, cfg.horizon * 2, cfg.dropout)
+
+    def tag(self, raw: Tensor, mask: Tensor, angle: Tensor | None = None) -> dict[str, Tensor]:
+        """Whether/when/what probabilities (and the per-step pair features) for a padded batch."""
+        mask = mask.bool()
+        lengths = mask.sum(dim=1)
+        x = preprocess(raw, self.cfg, angle)
+        h = self.interaction(x, mask, lengths).mean(dim=2)  # [B, T, H]
+        m = mask.unsqueeze(-1)
+        mean_pool = (h * m).sum(1) / lengths.clamp(min=1).unsqueeze(-1)
+        max_pool = h.masked_fill(~m, -1e4).amax(dim=1)
+        return {
+            "x": x,
+            "features": h,
+            "p_whether": torch.sigmoid(self.whether_head(torch.cat([mean_pool, max_pool], -1))).squeeze(-1),
+            "p_when": torch.sigmoid(self.when_head(h)).squeeze(-1) * mask,
+            "p_what": torch.softmax(self.what_head(h), dim=-1),
+        }
+
+    def forward(self, raw: Tensor, mask: Tensor, angle: Tensor | None = None) -> dict[str, Tensor]:
+        """All outputs including ``future`` [B,T,2,k,2]: the next k normalised positions, relative to step t."""
+        out = self.tag(raw, mask, angle)
+        out["future"] = self.predict(out["x"], mask, out["p_when"], out["p_what"])
+        return out
+
+    def predict(self, x: Tensor, mask: Tensor, p_when: Tensor, p_what: Tensor) -> Tensor:
+        """Trajectory predictor: causal in ``x``; it sees the future only through the type probabilities."""
+        mask = mask.bool()
+        y = self.history(x, mask, mask.sum(dim=1))  # [B, T, 2, H]
+        B, T, A, H = y.shape
+        agent = torch.cat([y, y.mean(dim=2, keepdim=True).expand_as(y)], dim=-1)  # own state + the pair's
+        p_when = p_when.unsqueeze(-1)
+        weights = torch.cat([1 - p_when, p_when * p_what], dim=-1).unsqueeze(2)  # no-interaction + C types
+        fused = sum(weights[..., c : c + 1] * g(agent) for c, g in enumerate(self.type_extractors))
+        return self.future_head(fused).view(B, T, A, self.cfg.horizon, 2)
