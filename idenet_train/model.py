@@ -188,10 +188,8 @@ class STBlock(nn.Module):
     def forward(self, z: Tensor, mask: Tensor, lengths: Tensor) -> Tensor:
         if self.variant == "transformer":
             return self._joint(z, mask)
-        if self.spatial is not None:
-            z = self.spatial(z)
-        else:  # LSTM only: each agent also reads the pair's mean, keeping agent-permutation symmetry
-            z = z + z.mean(dim=2, keepdim=True)
+        # LSTM only: each agent also reads the pair's mean, which keeps agent-permutation symmetry
+        z = self.spatial(z) if self.spatial is not None else z + z.mean(dim=2, keepdim=True)
         return self.temporal(z, lengths)
 
     def _joint(self, z: Tensor, mask: Tensor) -> Tensor:
@@ -276,7 +274,7 @@ class IDENet(nn.Module):
         """Trajectory predictor: causal in ``x``; it sees the future only through the type probabilities."""
         mask = mask.bool()
         y = self.history(x, mask, mask.sum(dim=1))  # [B, T, 2, H]
-        B, T, A, H = y.shape
+        B, T, A, _ = y.shape
         agent = torch.cat([y, y.mean(dim=2, keepdim=True).expand_as(y)], dim=-1)  # own state + the pair's
         p_when = p_when.unsqueeze(-1)
         weights = torch.cat([1 - p_when, p_when * p_what], dim=-1).unsqueeze(2)  # no-interaction + C types

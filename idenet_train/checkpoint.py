@@ -1,0 +1,78 @@
+"""Checkpoints: the weights plus everything needed to rebuild, name and describe the model.
+
+A checkpoint is self-describing so that evaluation, export and the model card never need the training
+command line: the model config (with the fitted normalisation scales), the type names in output order,
+the frame interval, what data it was trained on and its metrics.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from idenet_train.model import IDENet, ModelConfig
+
+FORMAT_VERSION = 1
+
+
+@dataclass
+class Checkpoint:
+    model: IDENet
+    type_names: list[str]  # one per output index of the *what* head
+    frame_interval_ms: int = 100
+    train_config: dict = field(default_factory=dict)
+    data: dict = field(default_factory=dict)  # scenarios, recordings per split, sample counts
+    metrics: dict = field(default_factory=dict)  # validation/test metrics
+    state: dict = field(default_factory=dict)  # optimizer/scheduler/epoch, for --resume
+
+    @property
+    def config(self) -> ModelConfig:
+        return self.model.cfg
+
+
+def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint) -> None:
+    """Write atomically (temp file then rename) so an interrupted run never leaves a broken checkpoint."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format_version": FORMAT_VERSION,
+        "model_config": ckpt.model.cfg.to_dict(),
+        "model_state": ckpt.model.state_dict(),
+        "type_names": list(ckpt.type_names),
+        "frame_interval_ms": ckpt.frame_interval_ms,
+        "train_config": ckpt.train_config,
+        "data": ckpt.data,
+        "metrics": ckpt.metrics,
+        "state": ckpt.state,
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
+    """Rebuild the model (in eval mode) and its description; raises ``ValueError`` for a non-checkpoint."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such checkpoint")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # torch raises many types for a foreign file
+        raise ValueError(f"{path}: not an IDE-Net checkpoint ({type(err).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: not an IDE-Net checkpoint (format version {FORMAT_VERSION} expected)")
+    model = IDENet(ModelConfig(**payload["model_config"]))
+    model.load_state_dict(payload["model_state"])
+    model.eval()
+    return Checkpoint(
+        model=model,
+        type_names=payload["type_names"],
+        frame_interval_ms=payload["frame_interval_ms"],
+        train_config=payload["train_config"],
+        data=payload["data"],
+        metrics=payload["metrics"],
+        state=payload["state"],
+    )
