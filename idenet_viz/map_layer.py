@@ -1,0 +1,66 @@
+"""The Lanelet2 map under a pair picture: lane boundaries and stop lines, read with ``idenet_train.maps``.
+
+Maps are cached per file because one recording's pairs all share a map and parsing an ``.osm`` costs far
+more than drawing it.
+"""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+from pathlib import Path
+
+from idenet_viz.style import LANE_COLOUR, ROAD_BORDER_COLOUR, STOP_LINE_COLOUR
+
+MAP_HINT = "drawing a Lanelet2 map needs lanelet2: pip install 'idenet[viz]'"
+#: Line-string types drawn as the road's edge (heavier) rather than as a lane marking.
+BORDER_KINDS = frozenset({"curbstone", "road_border", "guard_rail", "fence", "wall"})
+
+
+def find_map(track_file: str | os.PathLike) -> Path | None:
+    """The map of a recording in the dataset's layout (``ROOT/recorded_trackfiles/<scenario>/...`` next to
+    ``ROOT/maps/<scenario>.osm``), or None when the recording is elsewhere or the map is missing."""
+    path = Path(track_file)
+    if len(path.parents) < 3 or path.parents[1].name != "recorded_trackfiles":
+        return None
+    candidate = path.parents[2] / "maps" / f"{path.parent.name}.osm"
+    return candidate if candidate.is_file() else None
+
+
+@lru_cache(maxsize=8)
+def _load(path: str):  # -> idenet_train.maps.ScenarioMap
+    try:
+        import lanelet2  # noqa: F401  (load_map needs it; fail here with the install hint)
+    except ImportError:
+        raise ImportError(MAP_HINT) from None
+    from idenet_train.maps import load_map
+
+    return load_map(path)
+
+
+def draw_map(ax, map_path: str | os.PathLike) -> list:
+    """Draw the map's lane boundaries and stop lines on ``ax``; returns legend handles for what was drawn.
+
+    Raises ``FileNotFoundError`` for a missing file and ``ImportError`` (with the install hint) without
+    lanelet2.
+    """
+    from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
+
+    scenario_map = _load(str(Path(map_path)))
+    borders = [b.points for b in scenario_map.lane_boundaries if b.kind in BORDER_KINDS]
+    virtual = [b.points for b in scenario_map.lane_boundaries if b.kind == "virtual"]
+    lanes = [b.points for b in scenario_map.lane_boundaries if b.kind not in BORDER_KINDS | {"virtual"}]
+    stops = [z.points for z in scenario_map.stop_zones]
+    styles = (
+        (virtual, {"colors": LANE_COLOUR, "linewidths": 0.5, "linestyles": ":", "zorder": 1}),
+        (lanes, {"colors": LANE_COLOUR, "linewidths": 0.8, "zorder": 1}),
+        (borders, {"colors": ROAD_BORDER_COLOUR, "linewidths": 1.2, "zorder": 1}),
+        (stops, {"colors": STOP_LINE_COLOUR, "linewidths": 2.0, "zorder": 2}),
+    )
+    for lines, style in styles:  # autolim off: the pair, not the whole map, sets the view
+        ax.add_collection(LineCollection(lines, **style), autolim=False)
+    handles = [Line2D([], [], color=LANE_COLOUR, lw=0.8, label="lane boundary")]
+    if stops:
+        handles.append(Line2D([], [], color=STOP_LINE_COLOUR, lw=2.0, label="stop line"))
+    return handles

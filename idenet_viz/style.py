@@ -1,0 +1,68 @@
+"""One look for every figure: type colours keyed by type *name*, vehicle colours, and the lazy import.
+
+Colours are looked up by name (not output index) so that a type keeps its colour across pictures,
+analysis figures and models whose heads order the types differently. The paper's names get the paper's
+colours (Noticing purple, Yielding green, Caution blue); any other name gets a stable colour from a
+palette that avoids those and the vehicle colours.
+"""
+
+from __future__ import annotations
+
+import zlib
+from types import ModuleType
+
+INSTALL_HINT = "plotting needs the viz extra: pip install 'idenet[viz]'"
+
+#: The paper's colours for its three learned patterns.
+KNOWN_TYPE_COLOURS = {"noticing": "#7b3fa0", "yielding": "#2ca02c", "caution": "#1f77b4"}
+#: For type names the paper does not use; chosen by a hash of the name, so stable across runs.
+EXTRA_TYPE_COLOURS = ("#d4a017", "#17becf", "#8c564b", "#bcbd22", "#e377c2", "#393b79")
+NONE_COLOUR = "#9a9a9a"  # steps outside the interaction window
+NONE_NAME = "none"
+VEHICLE_COLOURS = ("#e66100", "#404040")  # vehicle 1 orange, vehicle 2 near-black
+RULE_COLOUR = "#555555"
+STOP_LINE_COLOUR = "#d62728"
+LANE_COLOUR = "#b0b0b0"
+ROAD_BORDER_COLOUR = "#606060"
+
+
+def type_colour(name: str) -> str:
+    """The colour of an interaction type, by name (case-insensitive); grey for ``none``."""
+    key = name.strip().lower()
+    if key == NONE_NAME:
+        return NONE_COLOUR
+    if key in KNOWN_TYPE_COLOURS:
+        return KNOWN_TYPE_COLOURS[key]
+    return EXTRA_TYPE_COLOURS[zlib.crc32(key.encode()) % len(EXTRA_TYPE_COLOURS)]
+
+
+def type_label(name: str) -> str:
+    """How a type name is written in legends and tick labels."""
+    return name.strip().replace("_", " ").capitalize()
+
+
+def type_initial(name: str) -> str:
+    """The one-letter abbreviation used in patterns such as ``N-Y-C``."""
+    return name.strip()[:1].upper() or "?"
+
+
+def require_matplotlib() -> ModuleType:
+    """Import matplotlib for headless rendering, or fail saying exactly what to install.
+
+    Figures are drawn on :class:`matplotlib.figure.Figure` objects (never pyplot), so no GUI backend is
+    touched and this works on servers without a display.
+    """
+    try:
+        import matplotlib
+        import matplotlib.figure
+    except ImportError:
+        raise ImportError(INSTALL_HINT) from None
+    return matplotlib
+
+
+def new_figure(width: float, height: float, dpi: int = 100):  # -> matplotlib.figure.Figure
+    """A pyplot-free figure (renders with Agg when saved)."""
+    require_matplotlib()
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=dpi, layout="constrained")
