@@ -1,0 +1,74 @@
+"""Tagging a dataset's recordings on Ray: the same job as the worker pool, on a cluster.
+
+Optional extra ``idenet[ray]``; nothing in the core SDK imports this module. It is the executor behind
+``tag_dataset(..., ray_address=...)``: resume, failure reporting and the merged events table stay in
+:mod:`idenet_infer.dataset_tagging` on the driver, so Ray mode writes exactly what folder mode writes.
+
+Recordings go to a pool of actors, each holding one 1-thread :class:`~idenet_infer.tagger.Tagger`
+(the model is loaded once per actor, not once per recording) and reserving one CPU, so Ray places
+as many actors as asked for across the cluster's nodes. Rows come back to the driver (a recording's
+events are a few hundred KB), so workers need read access to the track files but none to the output.
+Every worker node needs ``idenet`` installed (it brings the shipped model) and the track files at the
+same path as on the driver (shared storage); a custom ``model`` path must be readable there too.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import ray
+from ray.util import ActorPool
+
+from idenet_infer.dataset_tagging import Outcome, Recording, tag_recording
+from idenet_infer.tagger import Tagger
+
+
+@ray.remote(num_cpus=1)
+class TaggerActor:
+    """One model session, kept for all the recordings this actor is given."""
+
+    def __init__(self, model: str | None) -> None:
+        self._tagger = Tagger(model, threads=1)
+
+    def tag(self, path: str, min_overlap_s: float) -> tuple[str, Outcome]:
+        """The outcome with the path it belongs to: results come back in completion order."""
+        return path, tag_recording(self._tagger, Path(path), min_overlap_s)
+
+
+def connect(address: str, workers: int) -> bool:
+    """Join the cluster at ``address`` or, for ``"local"``, start a local Ray with ``workers`` CPUs.
+
+    Returns whether this call started Ray (and so should shut it down); an already running Ray
+    (e.g. a notebook that called ``ray.init`` itself) is used as it is.
+    """
+    if ray.is_initialized():
+        return False
+    if address == "local":
+        ray.init(num_cpus=workers, include_dashboard=False, logging_level="ERROR")
+    else:
+        ray.init(address=address, logging_level="ERROR")
+    return True
+
+
+def tag_recordings(
+    recordings: list[Recording],
+    *,
+    model: str | os.PathLike | None,
+    min_overlap_s: float,
+    workers: int,
+    address: str,
+) -> Iterator[tuple[Recording, Outcome]]:
+    """Outcomes as recordings finish, in any order, from ``workers`` actors on the Ray at ``address``."""
+    started = connect(address, workers)
+    try:
+        model_arg = str(Path(model).resolve()) if model is not None else None
+        actors = [TaggerActor.remote(model_arg) for _ in range(min(workers, len(recordings)))]
+        by_path = {str(rec.path): rec for rec in recordings}
+        pool = ActorPool(actors)
+        for path, outcome in pool.map_unordered(lambda actor, p: actor.tag.remote(p, min_overlap_s), list(by_path)):
+            yield by_path[path], outcome
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,171 @@
+"""Folder mode: parallel tagging of a dataset equals tagging each file alone, resumes, and survives bad files."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from idenet_infer.dataset_tagging import (
+    DATASET_COLUMNS,
+    DatasetError,
+    discover_recordings,
+    read_events,
+    tag_dataset,
+)
+from tests import scenes
+from tests.dataset_helpers import LAYOUT, by_pair, tagged_alone, untrained_model, write_dataset
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return untrained_model(tmp_path_factory.mktemp("model") / "idenet.onnx")
+
+
+@pytest.fixture
+def dataset(tmp_path: Path) -> tuple[Path, list[Path]]:
+    root = tmp_path / "interaction"
+    return root, write_dataset(root)
+
+
+@pytest.mark.parametrize(("workers", "suffix"), [(1, ".csv"), (2, ".parquet")])
+def test_folder_mode_gives_exactly_the_rows_of_tagging_each_file_alone(model, dataset, tmp_path, workers, suffix):
+    root, files = dataset
+    out = tmp_path / f"events{suffix}"
+    report = tag_dataset(root, out, workers=workers, model=model)
+
+    expected = tagged_alone(model, files)
+    assert len(expected) == 5 * 15  # 5 recordings of 6 tracks: 15 co-present pairs each
+    assert report.ok and report.rows == 75 and len(report.done) == 5 and not report.skipped
+    table = read_events(out)
+    assert list(table[0]) == list(DATASET_COLUMNS)
+    assert by_pair(table) == by_pair(expected)
+    assert table == by_pair(table)  # written in dataset order: scenario, recording, then the SDK's pair order
+
+
+def test_progress_counts_every_recording_and_pair_once(model, dataset, tmp_path):
+    root, _ = dataset
+    updates = []
+    tag_dataset(root, tmp_path / "events.csv", workers=2, model=model, progress=updates.append)
+    assert [u.finished for u in updates] == [1, 2, 3, 4, 5]
+    assert [u.total for u in updates] == [5] * 5
+    assert updates[-1].pairs == 75
+    assert {u.status for u in updates} == {"done"}
+
+
+def test_rerun_skips_recordings_already_done(model, dataset, tmp_path):
+    root, _ = dataset
+    out = tmp_path / "events.csv"
+    first = tag_dataset(root, out, model=model)
+    again = tag_dataset(root, out, model=model)
+    assert len(first.done) == 5 and len(again.skipped) == 5 and not again.done
+    assert again.rows == 75
+
+
+KILLED_RUN = """
+import os, signal, sys
+from idenet_infer.dataset_tagging import tag_dataset
+
+def die_after_two(update):
+    if update.finished == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+tag_dataset(sys.argv[1], sys.argv[2], model=sys.argv[3], progress=die_after_two)
+"""
+
+
+def test_resume_after_a_killed_run_gives_the_same_table_as_one_clean_run(model, dataset, tmp_path):
+    root, _ = dataset
+    out = tmp_path / "resumed.parquet"
+    killed = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(KILLED_RUN), str(root), str(out), str(model)],
+        cwd=REPO,
+        capture_output=True,
+        env=os.environ | {"PYTHONPATH": str(REPO)},
+    )
+    assert killed.returncode == -9
+    parts = out.with_name(out.name + ".parts")
+    assert sorted(p.name for p in parts.glob("*.csv")) == [
+        "SCN_Alpha__vehicle_tracks_000.csv",
+        "SCN_Alpha__vehicle_tracks_001.csv",
+    ]
+    assert not out.exists()
+    # a part being written when the process died: only its temp file exists, half written
+    (parts / "SCN_Alpha__vehicle_tracks_002.csv.tmp").write_text("track_id_1,track_id_2,interac")
+
+    resumed = tag_dataset(root, out, workers=2, model=model)
+    assert [r.name for r in resumed.skipped] == ["vehicle_tracks_000", "vehicle_tracks_001"]
+    assert len(resumed.done) == 3 and resumed.rows == 75
+    clean = tag_dataset(root, tmp_path / "clean.parquet", model=model)
+    assert clean.rows == 75
+    assert read_events(out) == read_events(tmp_path / "clean.parquet")
+
+
+def test_a_corrupt_file_is_reported_with_its_reason_and_the_others_are_tagged(model, dataset, tmp_path):
+    root, files = dataset
+    bad = root / "recorded_trackfiles" / "SCN_Beta" / "vehicle_tracks_009.csv"
+    columns = scenes.crossing()
+    columns["x"] = columns["x"].astype(object)
+    columns["x"][3] = "abc"
+    scenes.write_csv(columns, bad)
+    out = tmp_path / "events.csv"
+
+    report = tag_dataset(root, out, workers=2, model=model)
+    assert not report.ok
+    assert [f.recording.path for f in report.failed] == [bad]
+    assert f"{bad}: row 5, column x:" in report.failed[0].reason and "abc" in report.failed[0].reason
+    assert len(report.done) == 5 and report.rows == 75
+    assert by_pair(read_events(out)) == by_pair(tagged_alone(model, files))
+
+    retry = tag_dataset(root, out, model=model)  # a failed recording has no part: the rerun tries it again
+    assert len(retry.skipped) == 5 and len(retry.failed) == 1
+
+
+def test_resuming_with_another_model_setting_is_refused(model, dataset, tmp_path):
+    root, _ = dataset
+    out = tmp_path / "events.csv"
+    tag_dataset(root, out, model=model)
+    with pytest.raises(DatasetError, match="another model or settings"):
+        tag_dataset(root, out, model=model, min_overlap_s=2.0)
+
+
+def test_any_folder_of_track_files_is_a_dataset_and_the_output_inside_it_is_not_a_recording(model, tmp_path):
+    folder = tmp_path / "my_recordings"
+    folder.mkdir()
+    scenes.write_csv(scenes.crossing(), folder / "morning.csv")
+    scenes.write_csv(scenes.following(), folder / "evening.csv.gz")
+    scenes.write_csv(scenes.far_apart(), folder / "pedestrian_tracks_000.csv")
+    out = folder / "events.csv"  # inside the dataset: its parts must not be picked up as recordings
+
+    first = tag_dataset(folder, out, model=model)
+    second = tag_dataset(folder, out, model=model)
+    assert [(r.scenario, r.name) for r in first.done] == [("my_recordings", "evening"), ("my_recordings", "morning")]
+    assert len(second.skipped) == 2 and not second.done and second.rows == 2
+    assert [r["recording"] for r in read_events(out)] == ["evening", "morning"]
+
+
+def test_discovery_follows_the_official_layout(dataset):
+    root, files = dataset
+    found = discover_recordings(root)
+    assert [r.path for r in found] == files
+    assert [r.key for r in found][:2] == ["SCN_Alpha__vehicle_tracks_000", "SCN_Alpha__vehicle_tracks_001"]
+    assert len(found) == sum(len(v) for v in LAYOUT.values())
+
+
+def test_parquet_without_pyarrow_is_refused_before_tagging(model, dataset, tmp_path, monkeypatch):
+    root, _ = dataset
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    with pytest.raises(DatasetError, match=r"pip install 'idenet\[parquet\]'"):
+        tag_dataset(root, tmp_path / "events.parquet", model=model)
+    assert not (tmp_path / "events.parquet.parts").exists()
+
+
+def test_an_empty_folder_is_an_error(model, tmp_path):
+    with pytest.raises(DatasetError, match="no track files"):
+        tag_dataset(tmp_path, tmp_path / "events.csv", model=model)

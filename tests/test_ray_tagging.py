@@ -1,0 +1,29 @@
+"""Ray mode: the same events table as tagging each file alone, from actors on a local Ray."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray", reason="Ray mode needs the ray extra: pip install 'idenet[ray]'")
+
+from idenet_infer.dataset_tagging import read_events, tag_dataset
+from tests import scenes
+from tests.dataset_helpers import by_pair, tagged_alone, untrained_model, write_dataset
+
+
+def test_ray_mode_gives_exactly_the_rows_of_tagging_each_file_alone_and_reports_bad_files(tmp_path: Path):
+    model = untrained_model(tmp_path / "idenet.onnx")
+    root = tmp_path / "interaction"
+    files = write_dataset(root)
+    bad = root / "recorded_trackfiles" / "SCN_Beta" / "vehicle_tracks_009.csv"
+    scenes.write_csv({"track_id": ["1"], "frame_id": [1]}, bad)
+    out = tmp_path / "events.parquet"
+
+    report = tag_dataset(root, out, workers=2, model=model, ray_address="local")
+
+    assert len(report.done) == 5 and report.rows == 75
+    assert [f.recording.path for f in report.failed] == [bad]
+    assert "missing column(s) timestamp_ms" in report.failed[0].reason
+    assert by_pair(read_events(out)) == by_pair(tagged_alone(model, files))
