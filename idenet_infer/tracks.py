@@ -121,13 +121,13 @@ def _numeric(source: str, name: str, values: np.ndarray, dtype: type) -> np.ndar
             try:
                 float(v)
             except ValueError:
-                raise TrackFileError(f"{source}: row {i + 2}, column {name}: {v!r} is not a number") from None
+                raise TrackFileError(f"{source}: row {i + 2}, column {name}: {str(v)!r} is not a number") from None
         raise TrackFileError(f"{source}: column {name} is not numeric") from None
     if dtype is np.int64:
         bad = ~np.isfinite(out) | (out != np.round(out))
         if bad.any():
             i = int(np.argmax(bad))
-            raise TrackFileError(f"{source}: row {i + 2}, column {name}: {values[i]!r} is not an integer")
+            raise TrackFileError(f"{source}: row {i + 2}, column {name}: {str(values[i])!r} is not an integer")
         return out.astype(np.int64)
     return out
 
@@ -136,7 +136,8 @@ def tracks_from_columns(columns: Mapping[str, object], source: str = "<tracks>")
     """Build validated :class:`Tracks` from a mapping of INTERACTION column names to arrays.
 
     Works with a dict of lists/arrays or a pandas DataFrame (anything indexable by column name) without
-    importing pandas. Rows may come in any order; they are sorted by track then frame.
+    importing pandas. Rows of different tracks may interleave (tracks keep the order of their first
+    row); inside one track frames must increase. The result is sorted by track then frame.
     """
     names = set(columns.keys()) if hasattr(columns, "keys") else set(columns)
     missing = [c for c in REQUIRED_COLUMNS if c not in names]
