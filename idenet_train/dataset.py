@@ -1,0 +1,178 @@
+"""Labelled samples and their on-disk cache: what ``idenet label`` writes and training reads.
+
+A sample is one vehicle pair over its common frames. Samples of many pairs are stored ragged: one
+``features`` array of all steps of all pairs concatenated, plus ``offsets``, so that neither memory nor disk
+holds padding, and a cache file is a plain ``.npz`` of numeric and fixed-width string arrays (no pickle)
+that loads in well under a second per recording. The cache layout is ``DIR/<scenario>/<recording>.npz``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from idenet_infer.pairs import agent_features, co_present_pairs
+from idenet_infer.tracks import Tracks
+from idenet_train.data_root import recording_name
+from idenet_train.labels import NEGATIVE, POSITIVE, LabelConfig, combine, pair_steps, stop_rule, ttc_rule
+from idenet_train.maps import StopZone
+from idenet_train.splits import split_of
+
+
+@dataclass
+class Samples:
+    """N labelled pairs; S = total steps over all pairs."""
+
+    features: np.ndarray  # float32 [S, 2, 6] raw features (idenet_infer.pairs.FEATURES), recording coordinates
+    offsets: np.ndarray  # int64 [N+1]; pair i is features[offsets[i]:offsets[i+1]]
+    whether: np.ndarray  # int8 [N]: 1, 0 or -100 (not sure)
+    when_start: np.ndarray  # int32 [N], step inside the pair (0-based), -1 when no window
+    when_end: np.ndarray  # int32 [N], inclusive, -1 when no window
+    track_ids: np.ndarray  # str [N, 2]
+    first_frame: np.ndarray  # int64 [N]
+    scenario: np.ndarray  # str [N]
+    recording: np.ndarray  # str [N], e.g. "vehicle_tracks_000"
+
+    def __len__(self) -> int:
+        return len(self.whether)
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Steps per pair."""
+        return np.diff(self.offsets)
+
+    def pair(self, i: int) -> np.ndarray:
+        """Features [T, 2, 6] of pair ``i``."""
+        return self.features[self.offsets[i] : self.offsets[i + 1]]
+
+    def subset(self, idx: np.ndarray | Sequence[int]) -> Samples:
+        """The samples at ``idx`` (indices or a boolean mask), in that order."""
+        idx = np.asarray(idx)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        idx = idx.astype(np.int64)
+        lengths = self.lengths[idx]
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        rows = np.repeat(self.offsets[idx], lengths) + (np.arange(offsets[-1]) - np.repeat(offsets[:-1], lengths))
+        return Samples(
+            features=self.features[rows],
+            offsets=offsets,
+            **{f.name: getattr(self, f.name)[idx] for f in fields(self) if f.name not in ("features", "offsets")},
+        )
+
+    @staticmethod
+    def concat(parts: Sequence[Samples]) -> Samples:
+        """All samples of ``parts`` in order (an empty list gives empty samples)."""
+        if not parts:
+            return empty_samples()
+        lengths = np.concatenate([p.lengths for p in parts])
+        return Samples(
+            features=np.concatenate([p.features for p in parts]),
+            offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+            **{
+                f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                for f in fields(Samples)
+                if f.name not in ("features", "offsets")
+            },
+        )
+
+
+def empty_samples() -> Samples:
+    return Samples(
+        features=np.zeros((0, 2, 6), np.float32),
+        offsets=np.zeros(1, np.int64),
+        whether=np.zeros(0, np.int8),
+        when_start=np.zeros(0, np.int32),
+        when_end=np.zeros(0, np.int32),
+        track_ids=np.zeros((0, 2), dtype="<U1"),
+        first_frame=np.zeros(0, np.int64),
+        scenario=np.zeros(0, dtype="<U1"),
+        recording=np.zeros(0, dtype="<U1"),
+    )
+
+
+def _scenario_of(tracks: Tracks) -> str:
+    return Path(tracks.source).parent.name
+
+
+def label_recording(
+    tracks: Tracks,
+    stop_zones: Sequence[StopZone],
+    config: LabelConfig | None = None,
+    *,
+    scenario: str | None = None,
+    recording: str | None = None,
+) -> Samples:
+    """Every co-present vehicle pair of one recording with its rule label and window, before balancing.
+
+    ``scenario``/``recording`` default to the names in the track file's path
+    (``.../<scenario>/vehicle_tracks_NNN.csv.gz``).
+    """
+    config = config or LabelConfig()
+    min_frames = max(1, round(config.min_overlap_s * 1000 / tracks.frame_interval_ms))
+    pairs = co_present_pairs(tracks, min_frames)
+    steps = pair_steps(tracks, pairs)
+    labels = combine(ttc_rule(tracks, pairs, config, steps), stop_rule(tracks, pairs, stop_zones, config))
+    ids = np.array(tracks.ids, dtype=str)
+    n = len(pairs)
+    return Samples(
+        features=np.stack([agent_features(tracks, steps.ra), agent_features(tracks, steps.rb)], axis=1),
+        offsets=steps.offsets.astype(np.int64),
+        whether=labels.whether,
+        when_start=labels.start,
+        when_end=labels.end,
+        track_ids=np.stack([ids[pairs.a], ids[pairs.b]], axis=1) if n else np.zeros((0, 2), dtype=str),
+        first_frame=pairs.first_frame.astype(np.int64),
+        scenario=np.full(n, scenario if scenario is not None else _scenario_of(tracks)),
+        recording=np.full(n, recording if recording is not None else recording_name(tracks.source)),
+    )
+
+
+def balance(samples: Samples, seed: int = 0) -> Samples:
+    """Per scenario, keep every positive and not-sure sample and a seeded random choice of as many
+    negatives as there are positives (all negatives when there are fewer); original order is kept."""
+    rng = np.random.default_rng(seed)
+    keep = samples.whether != NEGATIVE
+    for name in np.unique(samples.scenario):
+        in_scenario = samples.scenario == name
+        negatives = np.flatnonzero(in_scenario & (samples.whether == NEGATIVE))
+        n_pos = int(np.sum(in_scenario & (samples.whether == POSITIVE)))
+        chosen = rng.choice(negatives, size=min(n_pos, len(negatives)), replace=False)
+        keep[chosen] = True
+    return samples.subset(np.flatnonzero(keep))
+
+
+def save_samples(samples: Samples, path: str | os.PathLike) -> Path:
+    """Write samples to one ``.npz`` (uncompressed: loading speed matters more than disk here)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **{f.name: getattr(samples, f.name) for f in fields(Samples)})
+    tmp.replace(path)
+    return path
+
+
+def _load_one(path: Path) -> Samples:
+    with np.load(path, allow_pickle=False) as data:
+        return Samples(**{f.name: data[f.name] for f in fields(Samples)})
+
+
+def load_samples(
+    cache_dir: str | os.PathLike, scenarios: Sequence[str] | None = None, split: str | None = None
+) -> Samples:
+    """Samples cached under ``cache_dir/<scenario>/<recording>.npz``, optionally only some scenarios (full
+    or short names such as ``FT``) and one split (``"train"``, ``"val"``, ``"test"``; see
+    :mod:`idenet_train.splits`)."""
+    root = Path(cache_dir)
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: no sample cache (run `idenet label --out {root}`)")
+    folders = sorted(p for p in root.iterdir() if p.is_dir())
+    if scenarios is not None:
+        wanted = {s.lower() for s in scenarios}
+        folders = [p for p in folders if p.name.lower() in wanted or p.name.split("_")[-1].lower() in wanted]
+    files = [f for d in folders for f in sorted(d.glob("*.npz")) if split is None or split_of(f.stem) == split]
+    return Samples.concat([_load_one(f) for f in files])
