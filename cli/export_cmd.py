@@ -1,0 +1,36 @@
+"""``idenet export``: a checkpoint to the ONNX model the SDK and ``idenet-tag`` run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def export(
+    checkpoint: Annotated[Path, typer.Argument(help="IDE-Net checkpoint (.pt) written by training.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Where to write the ONNX model.")] = Path(
+        "models/idenet.onnx"
+    ),
+    int8: Annotated[
+        bool,
+        typer.Option("--int8", help="Also write <out>.int8.onnx (dynamic quantisation) and report its agreement "
+                     "with fp32 on real pairs."),
+    ] = False,
+) -> None:
+    """Export the whether/when/what part of a checkpoint to ONNX, checked against torch before writing.
+
+    Example: idenet export models/idenet.pt --out idenet_infer/model/idenet.onnx --int8
+    """
+    from export.pipeline import ExportError, export_checkpoint
+
+    try:
+        export_checkpoint(checkpoint, out, int8=int8, log=lambda msg: typer.echo(msg, err=True))
+    except (ValueError, ExportError, OSError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(1) from None
+
+
+def register(app: typer.Typer) -> None:
+    app.command("export")(export)

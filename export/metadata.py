@@ -1,0 +1,75 @@
+"""The metadata an exported model carries: everything the SDK needs to feed it and read its outputs.
+
+Keys and their decoding live in :mod:`idenet_infer.model_info` (the SDK side of the contract); this
+module fills them from a checkpoint.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import torch
+
+from idenet_infer.model_info import METADATA_FORMAT, METADATA_KEYS, PREFIX
+from idenet_infer.pairs import FEATURES
+from idenet_train.checkpoint import Checkpoint
+
+#: Decision thresholds on the sigmoid outputs; the heads are trained with binary cross-entropy, so 0.5 is
+#: the maximum-likelihood decision.
+THRESHOLDS = {"whether": 0.5, "when": 0.5}
+#: Pairs whose closest approach exceeds this are reported not interacting without running the network.
+#: The stop rule only fires inside a stopped car's 10 m front zone, but the TTC rule has no distance
+#: bound: cars whose times to a common point differ by < 3 s can be far apart at speed. Measured on 15
+#: recordings (3 per scenario, 22,000 pairs): the farthest closest approach of the 1,516 rule-positive
+#: pairs was 51.7 m (99th percentile 38.6 m); 60 m keeps all of them with a margin.
+PROXIMITY_M = 60.0
+
+INPUTS = {
+    "raw": {
+        "shape": ["batch", "time", 2, len(FEATURES)],
+        "dtype": "float32",
+        "features": list(FEATURES),
+        "units": "recording coordinates: metres, m/s, cos/sin of the heading; normalised inside the graph",
+    },
+    "mask": {"shape": ["batch", "time"], "dtype": "bool", "meaning": "valid steps; padding at the end only"},
+}
+OUTPUTS = {
+    "p_whether": {"shape": ["batch"], "meaning": "probability that the pair interacts"},
+    "p_when": {"shape": ["batch", "time"], "meaning": "probability that the step is inside the interaction"},
+    "p_what": {"shape": ["batch", "time", "type"], "meaning": "softmax over type_names per step"},
+}
+
+
+def weights_digest(model: torch.nn.Module) -> str:
+    """A short hash of the weights, so two exports of the same checkpoint carry the same version."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:12]
+
+
+def build_metadata(ckpt: Checkpoint, quantization: str = "none") -> dict[str, str]:
+    """``metadata_props`` for an export of ``ckpt``: every key of the SDK contract, JSON-encoded."""
+    cfg = ckpt.config
+    if len(ckpt.type_names) != cfg.n_types:
+        raise ValueError(f"checkpoint names {len(ckpt.type_names)} types but its model has {cfg.n_types}")
+    values = {
+        "format": METADATA_FORMAT,
+        "model_version": f"idenet-{cfg.variant}-h{cfg.hidden}-{weights_digest(ckpt.model)}",
+        "features": list(FEATURES),
+        "inputs": INPUTS,
+        "outputs": OUTPUTS,
+        "frame_interval_ms": ckpt.frame_interval_ms,
+        "type_names": list(ckpt.type_names),
+        "thresholds": THRESHOLDS,
+        "proximity_m": PROXIMITY_M,
+        "model_config": cfg.to_dict(),
+        "train_config": ckpt.train_config,
+        "train_data": ckpt.data,
+        "metrics": ckpt.metrics,
+        "quantization": quantization,
+    }
+    assert set(values) == set(METADATA_KEYS), "metadata out of step with idenet_infer.model_info"
+    return {PREFIX + k: json.dumps(v, sort_keys=True, default=str) for k, v in values.items()}

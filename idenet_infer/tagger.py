@@ -1,0 +1,240 @@
+"""Tagging pairs of a recording with an IDE-Net ONNX model on onnxruntime.
+
+:class:`Tagger` holds one onnxruntime session; build it once and call :meth:`Tagger.tag` for every
+recording. It is thread-safe: after construction it holds no mutable state, and onnxruntime documents
+``InferenceSession.run`` as safe to call concurrently, so threads may share one Tagger (give each a
+share of the cores with ``threads``, or use one Tagger per process).
+
+Proximity pruning (``pairs=None`` only): a pair whose closest approach over its common frames exceeds the
+model's ``proximity_m`` is reported not interacting without running the network. The distance is stored
+in the model file by the export (60 m for the shipped model: every rule-positive pair in a sample of
+15 recordings came within 52 m; see ``export/metadata.py``), so it travels with the labels the model
+learnt from. Explicitly requested pairs always run the network.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+from idenet_infer.batching import length_buckets
+from idenet_infer.model_info import INPUT_NAMES, OUTPUT_NAMES, ModelError, ModelInfo
+from idenet_infer.pairs import FEATURES, Pairs, co_present_pairs, min_distance, padded_batch, pairs_by_ids
+from idenet_infer.results import PairResult, TagResults, Window, longest_run, pattern_of
+from idenet_infer.tracks import Tracks, as_tracks
+
+#: The trained model that ships inside the package.
+DEFAULT_MODEL = Path(__file__).resolve().parent / "model" / "idenet.onnx"
+DEFAULT_BATCH_SIZE = 64
+#: Padded steps per network call: bounds memory (a few MB of activations at hidden 64) for long pairs.
+DEFAULT_MAX_BATCH_STEPS = 8192
+
+TracksLike = Tracks | Mapping[str, object] | str | os.PathLike
+PairsLike = Pairs | Iterable[tuple[object, object]] | None
+Progress = Callable[[int, int], None]
+
+
+class Tagger:
+    """One onnxruntime session of an IDE-Net model and the decoding of its outputs."""
+
+    def __init__(
+        self,
+        model: str | os.PathLike | None = None,
+        *,
+        threads: int = 1,
+        batch_size: int = DEFAULT_BATCH_SIZE,
+        max_batch_steps: int = DEFAULT_MAX_BATCH_STEPS,
+    ) -> None:
+        if threads < 1 or batch_size < 1 or max_batch_steps < 1:
+            raise ValueError("threads, batch_size and max_batch_steps must be at least 1")
+        path = Path(model) if model is not None else DEFAULT_MODEL
+        if not path.is_file():
+            raise ModelError(f"{path}: no such model file")
+        self.path = path
+        self.threads, self.batch_size, self.max_batch_steps = threads, batch_size, max_batch_steps
+        self._session = _session(path, threads)
+        self.info = ModelInfo.from_metadata(self._session.get_modelmeta().custom_metadata_map, str(path))
+        inputs = tuple(i.name for i in self._session.get_inputs())
+        outputs = tuple(o.name for o in self._session.get_outputs())
+        if inputs != INPUT_NAMES or outputs != OUTPUT_NAMES:
+            raise ModelError(f"{path}: graph maps {inputs} -> {outputs}, expected {INPUT_NAMES} -> {OUTPUT_NAMES}")
+        if self.info.features != FEATURES:
+            raise ModelError(f"{path}: model reads features {self.info.features}, this idenet_infer builds {FEATURES}")
+
+    @property
+    def type_names(self) -> tuple[str, ...]:
+        return self.info.type_names
+
+    def run(self, raw: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One network call on a padded batch: ``raw`` [B,T,2,F] float32, ``mask`` [B,T] bool ->
+        ``p_whether`` [B], ``p_when`` [B,T], ``p_what`` [B,T,C]."""
+        feeds = {"raw": np.ascontiguousarray(raw, dtype=np.float32), "mask": np.ascontiguousarray(mask, dtype=bool)}
+        p_whether, p_when, p_what = self._session.run(list(OUTPUT_NAMES), feeds)
+        return p_whether, p_when, p_what
+
+    def tag(
+        self,
+        tracks: TracksLike,
+        pairs: PairsLike = None,
+        *,
+        min_overlap_s: float = 1.0,
+        progress: Progress | None = None,
+    ) -> TagResults:
+        """Tag ``pairs`` of a recording (see :func:`tag_pairs`); ``progress(done, total)`` is called after
+        every network batch with counts of pairs."""
+        tracks = as_tracks(tracks)
+        if tracks.frame_interval_ms != self.info.frame_interval_ms:
+            raise ValueError(
+                f"{tracks.source}: frames are {tracks.frame_interval_ms} ms apart, the model was trained on "
+                f"{self.info.frame_interval_ms} ms frames"
+            )
+        if not min_overlap_s >= 0:
+            raise ValueError(f"min_overlap_s must be >= 0, got {min_overlap_s}")
+        min_frames = max(1, round(min_overlap_s * 1000 / tracks.frame_interval_ms))
+        if pairs is None:
+            chosen = co_present_pairs(tracks, min_frames)
+            distance = min_distance(tracks, chosen)
+            run = distance <= self.info.proximity_m
+        else:
+            chosen = pairs if isinstance(pairs, Pairs) else pairs_by_ids(tracks, _id_pairs(pairs), min_frames)
+            distance = min_distance(tracks, chosen)
+            run = np.ones(len(chosen), dtype=bool)
+        outputs = self._run_pairs(tracks, chosen.subset(run), progress)
+        return self._results(tracks, chosen, distance, run, outputs)
+
+    def _run_pairs(
+        self, tracks: Tracks, pairs: Pairs, progress: Progress | None
+    ) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+        """Network outputs per pair, batching pairs of similar length: one ``run`` per batch."""
+        n = len(pairs)
+        p_whether = np.zeros(n, dtype=np.float32)
+        p_when: list[np.ndarray] = [np.empty(0, np.float32)] * n
+        p_what: list[np.ndarray] = [np.empty((0, len(self.type_names)), np.float32)] * n
+        done = 0
+        for batch in length_buckets(pairs.n_frames, self.batch_size, self.max_batch_steps):
+            sub = pairs.subset(batch)
+            raw, mask = padded_batch(tracks, sub)
+            whether, when, what = self.run(raw, mask)
+            p_whether[batch] = whether
+            for row, i in enumerate(batch):
+                length = int(sub.n_frames[row])
+                p_when[i], p_what[i] = when[row, :length], what[row, :length]
+            done += len(batch)
+            if progress is not None:
+                progress(done, n)
+        return p_whether, p_when, p_what
+
+    def _results(
+        self,
+        tracks: Tracks,
+        pairs: Pairs,
+        distance: np.ndarray,
+        run: np.ndarray,
+        outputs: tuple[np.ndarray, list[np.ndarray], list[np.ndarray]],
+    ) -> TagResults:
+        p_whether, p_when, p_what = outputs
+        position = np.cumsum(run) - 1  # index among the pairs that ran the network
+        results = []
+        for i in range(len(pairs)):
+            n = int(pairs.n_frames[i])
+            if run[i]:
+                k = int(position[i])
+                probs = (float(p_whether[k]), p_when[k], p_what[k])
+            else:
+                probs = (0.0, np.zeros(n, np.float32), np.full((n, len(self.type_names)), np.nan, np.float32))
+            results.append(self._decode(tracks, pairs, i, float(distance[i]), not run[i], *probs))
+        return TagResults(tracks.source, self.info.model_version, self.type_names, tuple(results))
+
+    def _decode(
+        self,
+        tracks: Tracks,
+        pairs: Pairs,
+        i: int,
+        distance: float,
+        pruned: bool,
+        p_whether: float,
+        p_when: np.ndarray,
+        p_what: np.ndarray,
+    ) -> PairResult:
+        """The decisions of one pair (rules in :mod:`idenet_infer.results`)."""
+        first, n = int(pairs.first_frame[i]), int(pairs.n_frames[i])
+        frames = np.arange(first, first + n, dtype=np.int64)
+        timestamps = tracks.timestamp_of(first) + (frames - first) * tracks.frame_interval_ms
+        interacting = p_whether > self.info.whether_threshold
+        run = longest_run(p_when > self.info.when_threshold) if interacting else None
+        types: list[str | None] = [None] * n
+        window = None
+        if run is not None:
+            s, e = run
+            best = np.argmax(p_what[s : e + 1], axis=1)
+            types[s : e + 1] = [self.type_names[c] for c in best.tolist()]
+            window = Window(int(frames[s]), int(frames[e]), int(timestamps[s]), int(timestamps[e]))
+        return PairResult(
+            track_id_1=tracks.ids[int(pairs.a[i])],
+            track_id_2=tracks.ids[int(pairs.b[i])],
+            frames=frames,
+            timestamps_ms=timestamps,
+            p_interacting=p_whether,
+            interacting=bool(interacting),
+            window=window,
+            p_when=p_when,
+            p_types=p_what,
+            type_names=self.type_names,
+            types=tuple(types),
+            pattern=pattern_of(types),
+            min_distance_m=distance,
+            pruned=pruned,
+        )
+
+
+def tag_pairs(
+    tracks: TracksLike,
+    pairs: PairsLike = None,
+    *,
+    model: str | os.PathLike | Tagger | None = None,
+    threads: int = 1,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    min_overlap_s: float = 1.0,
+) -> TagResults:
+    """Tag vehicle pairs of a recording: whether, when and what they interact.
+
+    ``tracks``: a :class:`Tracks` from :func:`load_tracks`, a track file path, or any mapping of
+    INTERACTION column names to arrays (a pandas DataFrame works; pandas is not imported here).
+    ``pairs``: ``None`` for every co-present vehicle pair sharing at least ``min_overlap_s`` seconds,
+    pruned by proximity (see the module docstring); or ``(track_id_1, track_id_2)`` tuples; or a
+    :class:`Pairs`. ``model``: a model path, a :class:`Tagger`, or ``None`` for the shipped model.
+    Sessions are cached per (model, threads, batch_size), so repeated calls do not reload the model.
+    """
+    tagger = model if isinstance(model, Tagger) else _cached_tagger(
+        str(Path(model).resolve()) if model is not None else str(DEFAULT_MODEL), threads, batch_size
+    )
+    return tagger.tag(tracks, pairs, min_overlap_s=min_overlap_s)
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_tagger(model: str, threads: int, batch_size: int) -> Tagger:
+    return Tagger(model, threads=threads, batch_size=batch_size)
+
+
+def _id_pairs(pairs: Iterable[tuple[object, object]]) -> list[tuple[str, str]]:
+    return [(str(a), str(b)) for a, b in pairs]
+
+
+def _session(path: Path, threads: int) -> ort.InferenceSession:
+    """A CPU session using ``threads`` cores for each call, one call at a time inside it."""
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.log_severity_level = 3  # errors only: warnings would clutter the command line's stderr
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own exception types for a foreign or broken file
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ModelError(f"{path}: not a readable ONNX model ({reason[:200]})") from None
