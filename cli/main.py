@@ -15,9 +15,9 @@ app = typer.Typer(
 
 def _register() -> None:
     """Attach every subcommand module; each defines ``register(app)``."""
-    from cli import label_cmd
+    from cli import analyze_cmd, label_cmd
 
-    for module in (label_cmd,):
+    for module in (label_cmd, analyze_cmd):
         module.register(app)
 
 

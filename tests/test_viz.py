@@ -81,7 +81,7 @@ def test_pair_picture_without_map(tmp_path, scene):
 
 
 def test_pair_picture_and_gif(tmp_path, monkeypatch):
-    monkeypatch.setattr(pair_plots, "MAX_GIF_FRAMES", 12)  # rendering GIF frames dominates the test time
+    monkeypatch.setattr(pair_plots, "MAX_GIF_FRAMES", 8)  # rendering GIF frames dominates the test time
     tracks = tracks_from_columns(scenes.crossing(), source="x.csv")
     results = [fake_result(tracks), fake_result(tracks, interacting=False)]
     written = plot_pair_results(tracks, results, tmp_path / "out", gif=True, interacting_only=True)
@@ -89,7 +89,7 @@ def test_pair_picture_and_gif(tmp_path, monkeypatch):
     from PIL import Image
 
     with Image.open(written[1]) as im:
-        assert 10 <= im.n_frames <= 12
+        assert 6 <= im.n_frames <= 8
     assert_drawn(written[1], min_bytes=20_000)
 
 
@@ -135,3 +135,104 @@ def test_missing_map_is_a_clear_error(tmp_path):
     tracks = tracks_from_columns(scenes.crossing(), source="x.csv")
     with pytest.raises(FileNotFoundError, match="no such map"):
         plot_pair_results(tracks, [fake_result(tracks)], tmp_path, map_path=tmp_path / "none.osm")
+
+
+def synthetic_steps(n: int = 500, seed: int = 0, with_features: bool = True):
+    """In-window steps whose three types sit in different regions of distance/speed and feature space."""
+    from idenet_viz.analysis import StepTypes
+
+    rng = np.random.default_rng(seed)
+    types = rng.integers(0, 3, n)
+    centre_d, centre_v = np.array([30.0, 8.0, 15.0])[types], np.array([8.0, 5.0, 1.5])[types]
+    features = rng.normal(size=(n, 16)) + 4.0 * np.eye(16)[types] if with_features else None
+    patterns = tuple(rng.choice(["N-Y-C", "Y-C", "N-Y", "Y", "C", "N"], size=n // 10))
+    return StepTypes(
+        distance=np.abs(centre_d + rng.normal(0, 3, n)),
+        rel_speed=np.abs(centre_v + rng.normal(0, 1, n)),
+        type_index=types,
+        features=features,
+        patterns=patterns,
+    )
+
+
+def test_analysis_figures_from_arrays(tmp_path):
+    pytest.importorskip("scipy")
+    pytest.importorskip("sklearn")
+    from idenet_viz import analysis
+
+    names = ["Caution", "Noticing", "Yielding"]  # not in the paper's order: colours follow the names
+    test, train = synthetic_steps(), synthetic_steps(seed=1, with_features=False)
+    records = [
+        {
+            "epoch": e,
+            "train": {"loss": 3 / e, "when": 1 / e},
+            "val": {"whether_acc": 0.5 + e / 20, "type_shares": [0.3, 0.3, 0.4], "n_positive": 5},
+        }
+        for e in range(1, 6)
+    ]
+    written = [
+        analysis.plot_distance_speed(test, names, tmp_path / "ds.png", "test"),
+        analysis.plot_tsne(test, names, tmp_path / "tsne.png", "test", max_points=150),
+        analysis.plot_type_distribution(train, test, names, tmp_path / "types.png", "shares"),
+        analysis.plot_training_curves(records, tmp_path / "curves.png", "run", names),
+    ]
+    for path in written:
+        assert_drawn(path, min_bytes=10_000)
+
+
+def test_pattern_codes_and_order():
+    from idenet_viz.analysis import canonical_order, pattern_code
+
+    names = ["type_9", "Caution", "Yielding", "Noticing"]
+    assert [names[c] for c in canonical_order(names)] == ["Noticing", "Yielding", "Caution", "type_9"]
+    assert pattern_code([3, 3, 2, 2, 1, 3], names) == "N-Y-C-N"
+
+
+def test_metrics_log_errors(tmp_path):
+    from idenet_viz.analysis import read_metrics_log
+
+    with pytest.raises(FileNotFoundError, match="no metrics log"):
+        read_metrics_log(tmp_path / "metrics.jsonl")
+    (tmp_path / "metrics.jsonl").write_text('{"epoch": 1}\nnot json\n')
+    with pytest.raises(ValueError, match="line 2"):
+        read_metrics_log(tmp_path / "metrics.jsonl")
+
+
+def test_analyze_command_end_to_end(tmp_path):
+    """A random model whose when head is biased on (every step in the window) on a tiny cache."""
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("sklearn")
+    from typer.testing import CliRunner
+
+    from cli.main import _register, app
+    from idenet_train.checkpoint import Checkpoint, save_checkpoint
+    from idenet_train.dataset import save_samples
+    from idenet_train.model import PRESETS, IDENet
+    from tests.synthetic_samples import make_samples
+
+    torch.manual_seed(0)
+    model = IDENet(PRESETS["small"]).eval()
+    with torch.no_grad():
+        model.when_head[-1].bias.fill_(6.0)
+    run = tmp_path / "run"
+    save_checkpoint(run / "best.pt", Checkpoint(model, type_names=["Noticing", "Yielding", "Caution"]))
+    (run / "metrics.jsonl").write_text('{"epoch": 1, "train": {"loss": 2.0}}\n{"epoch": 2, "train": {"loss": 1.5}}\n')
+    cache = tmp_path / "cache"
+    for rec in ("vehicle_tracks_000", "vehicle_tracks_002"):  # test and train by the split rule
+        save_samples(make_samples(n=24, recording=rec), cache / "DR_USA_Roundabout_FT" / f"{rec}.npz")
+    _register()
+    out = tmp_path / "figures"
+    result = CliRunner().invoke(
+        app, ["analyze", str(run / "best.pt"), "--data", str(cache), "--out", str(out), "--max-tsne", "60"]
+    )
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [
+            "analysis_distance_speed.png",
+            "analysis_tsne_what_features.png",
+            "analysis_type_shares_patterns.png",
+            "analysis_training_curves.png",
+        ]
+    )
+    bad = CliRunner().invoke(app, ["analyze", str(tmp_path / "none.pt"), "--data", str(cache)])
+    assert bad.exit_code == 2 and "no such checkpoint" in bad.output

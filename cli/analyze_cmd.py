@@ -1,0 +1,60 @@
+"""``idenet analyze``: the paper's analysis figures for a checkpoint, from the label cache's test recordings.
+
+Bad input (no checkpoint, no cache, no metrics log where one was asked for) ends with one ``error:`` line
+and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def analyze(
+    checkpoint: Annotated[Path, typer.Argument(help="IDE-Net checkpoint (.pt).")],
+    data: Annotated[Path, typer.Option("--data", help="Label cache written by `idenet label`.")] = Path("cache/labels"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the PNG figures.")] = Path("docs/figures"),
+    run: Annotated[
+        Path | None,
+        typer.Option(
+            "--run",
+            help="Training run folder (or its metrics.jsonl) for the training curves; "
+            "default: the metrics.jsonl beside the checkpoint.",
+        ),
+    ] = None,
+    max_tsne: Annotated[int, typer.Option("--max-tsne", min=10, help="Steps embedded by t-SNE (subsampled).")] = 3000,
+    max_train_pairs: Annotated[
+        int, typer.Option("--max-train-pairs", min=1, help="Train pairs used for the train shares (seeded subsample).")
+    ] = 3000,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the subsampling and of t-SNE.")] = 0,
+) -> None:
+    """Distance/speed space with per-type KDE, t-SNE of the what-features, type shares and patterns on
+    train and test, and the training curves.
+
+    Example: idenet analyze models/idenet.pt --data cache/labels --out docs/figures --run runs/small
+    """
+    try:
+        import scipy  # noqa: F401  (KDE)
+        import sklearn  # noqa: F401  (t-SNE)
+
+        from idenet_viz.style import require_matplotlib
+
+        require_matplotlib()
+    except ImportError:
+        typer.echo("error: the analysis figures need the viz extra: pip install 'idenet[viz]'", err=True)
+        raise typer.Exit(2) from None
+    from idenet_viz.analyze_run import run_analysis
+
+    try:
+        run_analysis(
+            checkpoint, data, out, run, max_tsne, max_train_pairs, seed, log=lambda msg: typer.echo(msg, err=True)
+        )
+    except (ValueError, FileNotFoundError) as err:  # DataError is a ValueError
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+
+
+def register(app: typer.Typer) -> None:
+    app.command("analyze")(analyze)
