@@ -27,8 +27,14 @@ def find_map(track_file: str | os.PathLike) -> Path | None:
     return candidate if candidate.is_file() else None
 
 
+def load_scenario_map(path: str | os.PathLike):  # -> idenet_train.maps.ScenarioMap
+    """The map's stop lines and lane boundaries (cached per file); ``ImportError`` with the install hint
+    without lanelet2."""
+    return _load(str(Path(path)))
+
+
 @lru_cache(maxsize=8)
-def _load(path: str):  # -> idenet_train.maps.ScenarioMap
+def _load(path: str):
     try:
         import lanelet2  # noqa: F401  (load_map needs it; fail here with the install hint)
     except ImportError:
@@ -47,7 +53,7 @@ def draw_map(ax, map_path: str | os.PathLike) -> list:
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
 
-    scenario_map = _load(str(Path(map_path)))
+    scenario_map = load_scenario_map(map_path)
     borders = [b.points for b in scenario_map.lane_boundaries if b.kind in BORDER_KINDS]
     virtual = [b.points for b in scenario_map.lane_boundaries if b.kind == "virtual"]
     lanes = [b.points for b in scenario_map.lane_boundaries if b.kind not in BORDER_KINDS | {"virtual"}]

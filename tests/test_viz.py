@@ -236,3 +236,14 @@ def test_analyze_command_end_to_end(tmp_path):
     )
     bad = CliRunner().invoke(app, ["analyze", str(tmp_path / "none.pt"), "--data", str(cache)])
     assert bad.exit_code == 2 and "no such checkpoint" in bad.output
+
+
+def test_rule_windows_of_a_crossing():
+    """The TTC rule fires on the 1 s crossing: its window is reported in frames; the far pair gets None."""
+    from idenet_viz.rule_windows import rule_windows
+
+    tracks = tracks_from_columns(scenes.crossing(), source="x.csv")
+    (window,) = rule_windows(tracks, [("1", "2")], None).values()
+    assert window is not None and 1 <= window[0] < window[1] <= tracks.frame_id.max()
+    far = tracks_from_columns(scenes.far_apart(), source="y.csv")
+    assert rule_windows(far, [("1", "2")], None) == {("1", "2"): None}
