@@ -244,12 +244,17 @@ def _tag_in_worker(path: Path, min_overlap_s: float) -> Outcome:
 def _run_pool(
     todo: list[Recording], model: str | os.PathLike | None, min_overlap_s: float, workers: int
 ) -> Iterator[tuple[Recording, Outcome]]:
-    """Spawned (not forked) workers: onnxruntime's thread pools do not survive a fork safely."""
+    """Spawned (not forked) workers: onnxruntime's thread pools do not survive a fork safely.
+
+    Note: a worker that dies breaks the pool, so the recordings still queued are reported failed too
+    (with that reason); a rerun tags them.
+    """
     model_arg = str(Path(model).resolve()) if model is not None else None
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(
+    pool = ProcessPoolExecutor(
         min(workers, len(todo)), mp_context=context, initializer=_init_worker, initargs=(model_arg,)
-    ) as pool:
+    )
+    try:
         futures = {pool.submit(_tag_in_worker, rec.path, min_overlap_s): rec for rec in todo}
         for future in as_completed(futures):
             rec = futures[future]
@@ -258,6 +263,8 @@ def _run_pool(
             except BrokenProcessPool:
                 outcome = f"{rec.path}: the worker process died (out of memory or killed)"
             yield rec, outcome
+    finally:  # on Ctrl-C, drop the queued recordings instead of tagging them all before exiting
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _check_output(out: Path) -> None:
