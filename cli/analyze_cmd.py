@@ -28,6 +28,9 @@ def analyze(
     max_train_pairs: Annotated[
         int, typer.Option("--max-train-pairs", min=1, help="Train pairs used for the train shares (seeded subsample).")
     ] = 3000,
+    max_test_pairs: Annotated[
+        int | None, typer.Option("--max-test-pairs", min=1, help="Test pairs analysed (seeded subsample); default all.")
+    ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the subsampling and of t-SNE.")] = 0,
 ) -> None:
     """Distance/speed space with per-type KDE, t-SNE of the what-features, type shares and patterns on
@@ -49,7 +52,15 @@ def analyze(
 
     try:
         run_analysis(
-            checkpoint, data, out, run, max_tsne, max_train_pairs, seed, log=lambda msg: typer.echo(msg, err=True)
+            checkpoint,
+            data,
+            out,
+            run,
+            max_tsne,
+            max_train_pairs,
+            max_test_pairs,
+            seed,
+            log=lambda msg: typer.echo(msg, err=True),
         )
     except (ValueError, FileNotFoundError) as err:  # DataError is a ValueError
         typer.echo(f"error: {err}", err=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,8 +62,16 @@ def pattern_code(type_sequence: Sequence[int], type_names: Sequence[str]) -> str
     return "-".join(codes)
 
 
-def collect_steps(model, samples, type_names: Sequence[str], with_features: bool, batch_size: int = 64) -> StepTypes:
-    """Run the model over whole pairs and keep what the figures need of the in-window steps."""
+def collect_steps(
+    model,
+    samples,
+    type_names: Sequence[str],
+    with_features: bool,
+    batch_size: int = 64,
+    progress: Callable[[int, int], None] | None = None,
+) -> StepTypes:
+    """Run the model over whole pairs and keep what the figures need of the in-window steps;
+    ``progress(done, total)`` is called after every batch with counts of pairs."""
     import torch
 
     from idenet_train.batching import lengths_of, make_batch, sequential_batches
@@ -73,6 +81,7 @@ def collect_steps(model, samples, type_names: Sequence[str], with_features: bool
     lengths = lengths_of(samples)
     parts: dict[str, list[np.ndarray]] = {"step": [], "type": [], "features": []}
     patterns = []
+    done = 0
     with torch.no_grad():
         for index in sequential_batches(lengths, batch_size):
             batch = make_batch(samples, index)
@@ -88,6 +97,9 @@ def collect_steps(model, samples, type_names: Sequence[str], with_features: bool
                 if with_features:
                     parts["features"].append(h[b, start : end + 1])
                 patterns.append(pattern_code(top, type_names))
+            if progress is not None:
+                done += len(index)
+                progress(done, len(lengths))
     steps = np.concatenate(parts["step"]) if parts["step"] else np.zeros(0, dtype=np.int64)
     f = samples.features[steps]
     return StepTypes(
@@ -139,6 +151,8 @@ def plot_distance_speed(
     fig = new_figure(12, 5.2)
     ax_pts, ax_kde = fig.subplots(1, 2, sharex=True, sharey=True)
     show = _subsample(len(steps.type_index), MAX_SCATTER, rng)
+    counts = np.bincount(steps.type_index, minlength=len(type_names))
+    show = show[np.argsort(-counts[steps.type_index[show]], kind="stable")]  # rare types drawn on top
     colours = np.array([type_colour(type_names[c]) for c in steps.type_index[show]])
     ax_pts.scatter(xy[0, show], xy[1, show], c=colours, s=3, alpha=0.35, linewidths=0, rasterized=True)
     gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 120), np.linspace(lo[1], hi[1], 120))

@@ -35,6 +35,19 @@ def find_metrics_log(checkpoint: Path, run: Path | None) -> Path | None:
     return beside if beside.is_file() else None
 
 
+def _every_tenth(log: Callable[[str], None]) -> Callable[[int, int], None]:
+    """A progress callback that logs at every further 10 % of the pairs."""
+    reported = [0]
+
+    def report(done: int, total: int) -> None:
+        tenth = 10 * done // max(1, total)
+        if tenth > reported[0]:
+            reported[0] = tenth
+            log(f"  {done}/{total} pairs")
+
+    return report
+
+
 def model_label(checkpoint: Path, ckpt) -> str:
     """``idenet.pt (mixed, H 64)``: the file and the architecture, for figure titles."""
     cfg = ckpt.config
@@ -48,10 +61,12 @@ def run_analysis(
     run: Path | None = None,
     max_tsne: int = 3000,
     max_train_pairs: int = 3000,
+    max_test_pairs: int | None = None,
     seed: int = 0,
     log: Callable[[str], None] = print,
 ) -> list[Path]:
-    """Write the four analysis figures to ``out`` and return their paths; the training-curves figure is
+    """Write the four analysis figures to ``out`` and return their paths (``max_test_pairs`` None: every
+    test pair); the training-curves figure is
     skipped (with a message) when no metrics log is found. Bad input raises ``ValueError``,
     ``FileNotFoundError`` or ``idenet_train.data_root.DataError`` with a message naming it."""
     from idenet_train.cache import load_split, resolve_cache, resolve_scenarios
@@ -70,12 +85,14 @@ def run_analysis(
     log(f"loading test and train samples of {len(scenarios)} scenario(s) from {cache}")
     test = load_split(cache, scenarios, "test")
     train = load_split(cache, scenarios, "train")
+    if max_test_pairs is not None and len(test) > max_test_pairs:
+        test = test.subset(np.sort(rng.choice(len(test), size=max_test_pairs, replace=False)))
     if len(train) > max_train_pairs:
         train = train.subset(np.sort(rng.choice(len(train), size=max_train_pairs, replace=False)))
     log(f"running the model over {len(test)} test pairs")
-    test_steps = analysis.collect_steps(ckpt.model, test, names, with_features=True)
+    test_steps = analysis.collect_steps(ckpt.model, test, names, with_features=True, progress=_every_tenth(log))
     log(f"running the model over {len(train)} train pairs (seeded subsample)")
-    train_steps = analysis.collect_steps(ckpt.model, train, names, with_features=False)
+    train_steps = analysis.collect_steps(ckpt.model, train, names, with_features=False, progress=_every_tenth(log))
     if len(test_steps.type_index) == 0:
         raise ValueError(f"{checkpoint}: the model predicts no interaction window on any test pair")
     out.mkdir(parents=True, exist_ok=True)
