@@ -132,7 +132,11 @@ def _draw_map_axes(ax, scene: PairScene, result: PairResult, map_path: Path | No
 
 
 def _connector_style(colour: str) -> dict:
-    return {"color": colour, "lw": 1.0, "ls": "--"} if colour == NONE_COLOUR else {"color": colour, "lw": 2.5}
+    """Dashed grey outside the window, solid in the type's colour inside (every key set: the animation
+    restyles one line)."""
+    return (
+        {"color": colour, "lw": 1.0, "ls": "--"} if colour == NONE_COLOUR else {"color": colour, "lw": 2.5, "ls": "-"}
+    )
 
 
 def _draw_snapshots(ax, scene: PairScene, colours: list[str], steps: np.ndarray) -> None:

@@ -247,3 +247,33 @@ def test_rule_windows_of_a_crossing():
     assert window is not None and 1 <= window[0] < window[1] <= tracks.frame_id.max()
     far = tracks_from_columns(scenes.far_apart(), source="y.csv")
     assert rule_windows(far, [("1", "2")], None) == {("1", "2"): None}
+
+
+def test_without_matplotlib_the_error_says_what_to_install(tmp_path):
+    """``import idenet_viz`` works without matplotlib; drawing then names the extra to install."""
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    code = textwrap.dedent(
+        """
+        import importlib.abc, sys
+        class Block(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] == "matplotlib":
+                    raise ImportError("blocked")
+        sys.meta_path.insert(0, Block())
+        from idenet_infer.tracks import tracks_from_columns
+        from idenet_viz import plot_pair_results
+        from tests import scenes
+        try:
+            plot_pair_results(tracks_from_columns(scenes.crossing()), [], sys.argv[1])
+        except ImportError as err:
+            print(err)
+        """
+    )
+    repo = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path)], cwd=repo, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "pip install 'idenet[viz]'" in proc.stdout
