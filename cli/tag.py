@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -26,25 +25,22 @@ from rich.table import Table
 from cli.tag_output import check_writable, write_tables
 from idenet_infer import EVENT_COLUMNS, ModelError, Tagger, TagResults, TrackFileError, frame_columns, load_tracks
 
-HELP = """Tag whether, when and what vehicle pairs of an INTERACTION recording interact.
-
-RECORDING is a track file (vehicle_tracks_NNN.csv or .csv.gz). Every pair of vehicles that share at
-least --min-overlap seconds is tagged (or only the --pairs given); pairs that never come near each other
-(the model's proximity distance) are reported not interacting without running the network.
-
---out writes the events table, one row per pair (.csv or .json):
-track_id_1, track_id_2, interacting, p_interacting, start_frame, end_frame, start_timestamp_ms,
-end_timestamp_ms, pattern (window fields empty when not interacting; pattern like noticing>yielding).
-
---frames writes one row per pair and frame: track_id_1, track_id_2, frame_id, timestamp_ms, p_when,
-one p_<type> column per interaction type of the model, and type (empty outside the window).
-
-Without --out a summary is printed instead. Progress and messages go to stderr.
-
-Example:
-
-    idenet-tag vehicle_tracks_000.csv.gz --out events.csv --frames frames.csv --pairs 12-15,3-9
-"""
+HELP = (
+    "Tag whether, when and what vehicle pairs of an INTERACTION recording interact.\n\n"
+    "RECORDING is a track file (vehicle_tracks_NNN.csv or .csv.gz). Every pair of vehicles that share at "
+    "least --min-overlap seconds is tagged (or only the --pairs given); pairs that never come near each "
+    "other (the model's proximity distance) are reported not interacting without running the network.\n\n"
+    "--out writes the events table, one row per pair, as .csv or .json: track_id_1, track_id_2, "
+    "interacting, p_interacting, start_frame, end_frame, start_timestamp_ms, end_timestamp_ms, pattern "
+    "(window fields empty when not interacting; a pattern reads like noticing>yielding>caution).\n\n"
+    "--frames writes one .csv row per pair and frame: track_id_1, track_id_2, frame_id, timestamp_ms, "
+    "p_when, one p_<type> column per interaction type of the model, and type (empty outside the window).\n\n"
+    "Without --out a summary is printed on stdout. Progress and messages go to stderr. Exit status 0 on "
+    "success, 1 on a bad input file or model, 2 on malformed options.\n\n"
+    "Examples:\n\n"
+    "idenet-tag vehicle_tracks_000.csv.gz --out events.csv --frames frames.csv\n\n"
+    "idenet-tag vehicle_tracks_000.csv --pairs 12-15,3-9\n"
+)
 
 stdout = Console(highlight=False, soft_wrap=True)  # resolves sys.stdout at print time (test runners swap it)
 stderr = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -159,7 +155,9 @@ def tag(
     recording: Annotated[Path, typer.Argument(help="Track file: vehicle_tracks_NNN.csv or .csv.gz.")],
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Events table, .csv or .json.")] = None,
     frames: Annotated[Path | None, typer.Option("--frames", help="Per-frame table, .csv.")] = None,
-    model: Annotated[Path | None, typer.Option("--model", help="ONNX model file [default: the shipped model].")] = None,
+    model: Annotated[
+        Path | None, typer.Option("--model", help="ONNX model file (default: the model shipped in idenet_infer).")
+    ] = None,
     threads: Annotated[int, typer.Option("--threads", help="CPU threads for the network.")] = DEFAULT_THREADS,
     pairs: Annotated[
         str | None, typer.Option("--pairs", help="Only these pairs: ID1-ID2[,ID1-ID2...], e.g. 12-15,3-9.")
@@ -185,10 +183,10 @@ def main() -> None:
     """Console entry point: click's usage errors also become one ``error:`` line (exit 2)."""
     try:
         code = app(standalone_mode=False)
-    except click.exceptions.Abort:
+    except typer.Abort:
         stderr.print("aborted")
         code = 130
-    except click.ClickException as err:
+    except typer.TyperException as err:  # typer's base of click's usage errors
         stderr.print(f"error: {err.format_message()}", markup=False)
         code = err.exit_code
     sys.exit(code or 0)

@@ -42,6 +42,7 @@ def to_onnx(ckpt: Checkpoint, quantization: str = "none") -> onnx.ModelProto:
     """The checked ONNX model of ``ckpt`` with its metadata; nothing is written."""
     # export() restores the wrapper's training flag recursively afterwards, and traces in whatever mode
     # the wrapper is in: eval() on the wrapper itself, or dropout is baked into the graph.
+    was_training = ckpt.model.training
     graph = TagGraph(ckpt.model).eval()
     raw = torch.zeros(2, 16, 2, ckpt.config.n_features)
     mask = torch.ones(2, 16, dtype=torch.bool)
@@ -51,6 +52,9 @@ def to_onnx(ckpt: Checkpoint, quantization: str = "none") -> onnx.ModelProto:
         # state (zeros, sized from the input at run time); parity at several batch sizes checks both.
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size other than 1")
+        # The TorchScript exporter is deprecated in favour of torch.export, but it is the one whose LSTM
+        # export with dynamic batch/time axes this project has verified (parity at every export).
+        warnings.simplefilter("ignore", DeprecationWarning)
         torch.onnx.export(
             graph,
             (raw, mask),
@@ -68,6 +72,7 @@ def to_onnx(ckpt: Checkpoint, quantization: str = "none") -> onnx.ModelProto:
             do_constant_folding=True,
             dynamo=False,
         )
+    ckpt.model.train(was_training)
     model = onnx.load_from_string(buffer.getvalue())
     model.ir_version = IR_VERSION
     set_metadata(model, build_metadata(ckpt, quantization))

@@ -68,13 +68,18 @@ def check_parity(
     """Max absolute difference of every output probability over ``batches``, on valid steps."""
     worst = dict.fromkeys(OUTPUT_NAMES, 0.0)
     graph.eval()
-    for raw, mask in batches:
-        with torch.no_grad():
-            expected = [t.numpy() for t in graph(torch.from_numpy(raw), torch.from_numpy(mask))]
-        got = session.run(list(OUTPUT_NAMES), {"raw": raw, "mask": mask})
-        for name, e, g in zip(OUTPUT_NAMES, expected, got, strict=True):
-            valid = np.ones(len(e), bool) if name == "p_whether" else mask
-            worst[name] = max(worst[name], float(np.abs(e[valid] - g[valid]).max()))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small batches: on a busy machine extra torch threads only spin (30x slower)
+    try:
+        for raw, mask in batches:
+            with torch.no_grad():
+                expected = [t.numpy() for t in graph(torch.from_numpy(raw), torch.from_numpy(mask))]
+            got = session.run(list(OUTPUT_NAMES), {"raw": raw, "mask": mask})
+            for name, e, g in zip(OUTPUT_NAMES, expected, got, strict=True):
+                valid = np.ones(len(e), bool) if name == "p_whether" else mask
+                worst[name] = max(worst[name], float(np.abs(e[valid] - g[valid]).max()))
+    finally:
+        torch.set_num_threads(threads)
     return ParityReport(worst, len(batches))
 
 

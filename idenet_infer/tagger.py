@@ -232,6 +232,9 @@ def _session(path: Path, threads: int) -> ort.InferenceSession:
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    # Waiting threads sleep instead of spinning: on a machine that is busy anyway (training, parallel
+    # workers), spinning threads made 2-thread runs twice as slow as 1-thread runs.
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.log_severity_level = 3  # errors only: warnings would clutter the command line's stderr
     try:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])

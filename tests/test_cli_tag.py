@@ -1,0 +1,241 @@
+"""``idenet-tag``: outputs, summary, help, and a one-line error (never a traceback) for every bad input.
+
+Most cases run in-process with typer's runner; a few run the real command in a subprocess, where exit
+statuses and stderr are exactly what a shell sees.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+import cli.tag_output
+from cli.tag import app, parse_pairs
+from idenet_infer import EVENT_COLUMNS, Tagger
+from tests import scenes
+from tests.dataset_helpers import combine
+
+REPO = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Crossing, following and far-apart scenes in one file: 6 tracks, near and pruned pairs."""
+    folder = tmp_path_factory.mktemp("rec")
+    return scenes.write_csv(combine(scenes.crossing(1.0), scenes.following(), scenes.far_apart()), folder / "rec.csv")
+
+
+@pytest.fixture(scope="module")
+def type_names() -> tuple[str, ...]:
+    return Tagger().type_names
+
+
+def invoke(*args: object):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def assert_one_line_error(result, *fragments: str) -> None:
+    """The run failed and stderr ends in exactly one ``error:`` line (progress messages may precede it)."""
+    assert result.exit_code != 0
+    lines = result.stderr.strip().splitlines()
+    errors = [line for line in lines if line.startswith("error: ")]
+    assert errors == lines[-1:], result.stderr
+    for fragment in fragments:
+        assert fragment in lines[-1]
+    assert "Traceback" not in result.output + result.stderr
+
+
+def test_events_csv_has_exactly_the_documented_columns_and_one_row_per_pair(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "events.csv"
+    result = invoke(recording, "--out", out)
+    assert result.exit_code == 0, result.stderr
+    assert out.read_text().splitlines()[0] == ",".join(EVENT_COLUMNS)
+    rows = read_csv(out)
+    assert len(rows) == 15  # 6 tracks, all co-present: C(6, 2)
+    for row in rows:
+        assert row["interacting"] in ("true", "false") and 0.0 <= float(row["p_interacting"]) <= 1.0
+        if row["interacting"] == "false":
+            assert row["start_frame"] == row["end_frame"] == row["pattern"] == ""
+    assert result.stdout == ""  # with --out, stdout stays clean; messages went to stderr
+    assert f"wrote {out}" in result.stderr
+
+
+def test_events_json_holds_the_same_records(recording: Path, tmp_path: Path) -> None:
+    as_csv, as_json = tmp_path / "events.csv", tmp_path / "events.json"
+    assert invoke(recording, "--out", as_csv).exit_code == 0
+    assert invoke(recording, "--out", as_json).exit_code == 0
+    records = json.loads(as_json.read_text())
+    rows = read_csv(as_csv)
+    assert [tuple(r) for r in records] == [EVENT_COLUMNS] * len(rows)
+    for rec, row in zip(records, rows, strict=True):
+        assert str(rec["p_interacting"]) == row["p_interacting"]
+        assert ("" if rec["start_frame"] is None else str(rec["start_frame"])) == row["start_frame"]
+
+
+def test_frames_csv_names_probability_columns_by_the_model_types(
+    recording: Path, tmp_path: Path, type_names: tuple[str, ...]
+) -> None:
+    frames = tmp_path / "frames.csv"
+    result = invoke(recording, "--pairs", "01-02", "--frames", frames)
+    assert result.exit_code == 0, result.stderr
+    header = frames.read_text().splitlines()[0].split(",")
+    assert header == ["track_id_1", "track_id_2", "frame_id", "timestamp_ms", "p_when",
+                      *(f"p_{t}" for t in type_names), "type"]
+    rows = read_csv(frames)
+    assert len(rows) == 136  # the crossing's common frames
+    assert [int(r["frame_id"]) for r in rows] == list(range(1, 137))
+    assert all(int(r["timestamp_ms"]) == 100 * int(r["frame_id"]) for r in rows)
+    assert all(r["type"] in ("", *type_names) for r in rows)
+
+
+def test_pairs_option_tags_only_the_named_pairs(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "events.csv"
+    assert invoke(recording, "--pairs", "01-02,21-22", "--out", out).exit_code == 0
+    assert [(r["track_id_1"], r["track_id_2"]) for r in read_csv(out)] == [("01", "02"), ("21", "22")]
+
+
+def test_min_overlap_drops_pairs_sharing_less_time(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "events.csv"
+    assert invoke(recording, "--min-overlap", 14.5, "--out", out).exit_code == 0
+    assert 0 < len(read_csv(out)) < 15
+
+
+def test_summary_on_stdout_without_out(recording: Path) -> None:
+    result = invoke(recording)
+    assert result.exit_code == 0, result.stderr
+    assert "15 pairs" in result.stdout and "interacting" in result.stdout
+
+
+def test_help_explains_outputs_and_gives_an_example() -> None:
+    result = invoke("--help")
+    assert result.exit_code == 0
+    for word in ("--out", "--frames", "--model", "--threads", "--pairs", "--min-overlap", "Examples",
+                 "idenet-tag vehicle_tracks_000.csv.gz --out events.csv", "start_timestamp_ms"):
+        assert word in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "fragments"),
+    [
+        (["{missing}"], ["no such file"]),
+        (["{tmp}"], ["is a folder"]),
+        (["{text}"], ["missing column"]),
+        (["{binary}"], ["not a readable CSV track file"]),
+        (["{badvalue}"], ["row 3, column x", "not a number"]),
+        (["{rec}", "--threads", "0"], ["--threads must be at least 1"]),
+        (["{rec}", "--min-overlap", "-1"], ["--min-overlap must be"]),
+        (["{rec}", "--pairs", "01-"], ["'01-' is not TRACK_ID-TRACK_ID"]),
+        (["{rec}", "--pairs", "01-01"], ["pairs a track with itself"]),
+        (["{rec}", "--pairs", "01-99"], ["track 99 is not in"]),
+        (["{rec}", "--out", "{tmp}/events.txt"], ["must end in .csv or .json"]),
+        (["{rec}", "--out", "{tmp}/nowhere/events.csv"], ["does not exist"]),
+        (["{rec}", "--frames", "{tmp}/frames.json"], ["must end in .csv"]),
+        (["{rec}", "--model", "{missing}"], ["no such model file"]),
+        (["{rec}", "--model", "{text}"], ["not a readable ONNX model"]),
+    ],
+)
+def test_bad_input_gives_one_error_line_and_exit_1(
+    args: list[str], fragments: list[str], recording: Path, tmp_path: Path
+) -> None:
+    text = tmp_path / "notes.csv"
+    text.write_text("hello,world\n1,2\n")
+    binary = tmp_path / "image.csv.gz"
+    binary.write_bytes(bytes(range(256)) * 4)
+    columns = dict(scenes.crossing(1.0))
+    columns["x"] = columns["x"].astype(object)
+    columns["x"][1] = "abc"
+    badvalue = scenes.write_csv(columns, tmp_path / "bad.csv")
+    paths = {"missing": tmp_path / "missing.csv", "tmp": tmp_path, "text": text, "binary": binary,
+             "badvalue": badvalue, "rec": recording}
+    result = invoke(*(a.format(**paths) for a in args))
+    assert result.exit_code == 1
+    assert_one_line_error(result, *fragments)
+
+
+def test_failed_run_leaves_an_existing_output_untouched(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "events.csv"
+    out.write_text("precious\n")
+    result = invoke(recording, "--pairs", "01-99", "--out", out)
+    assert result.exit_code == 1
+    assert out.read_text() == "precious\n"
+
+
+def test_write_failure_midway_leaves_existing_outputs_untouched_and_no_temp_files(
+    recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out, frames = tmp_path / "events.csv", tmp_path / "frames.csv"
+    out.write_text("old events\n")
+    frames.write_text("old frames\n")
+    real = cli.tag_output._write_table
+
+    def fail_on_frames(fh, rows, columns, fmt):
+        if "frame_id" in columns:
+            fh.write("track_id_1,track_id_2,frame_id\n1,2,")  # half a file, then the disk is full
+            raise OSError(28, "No space left on device")
+        real(fh, rows, columns, fmt)
+
+    monkeypatch.setattr(cli.tag_output, "_write_table", fail_on_frames)
+    result = invoke(recording, "--out", out, "--frames", frames)
+    assert_one_line_error(result, "No space left on device")
+    assert out.read_text() == "old events\n" and frames.read_text() == "old frames\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["events.csv", "frames.csv"]
+
+
+def test_parse_pairs_accepts_spaces_and_string_ids() -> None:
+    assert parse_pairs("12-15, 3-9") == [("12", "15"), ("3", "9")]
+    assert parse_pairs("P1-7") == [("P1", "7")]
+
+
+def run_command(*args: object) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "cli.tag", *map(str, args)], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_real_process_writes_events_and_exits_0(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "events.json"
+    proc = run_command(recording, "--out", out, "--threads", 2)
+    assert proc.returncode == 0, proc.stderr
+    assert len(json.loads(out.read_text())) == 15
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "status", "fragment"),
+    [
+        (["{missing}"], 1, "no such file"),
+        (["{rec}", "--threads", "abc"], 2, "--threads"),
+        (["{rec}", "--no-such-option"], 2, "No such option: --no-such-option"),
+        ([], 2, "recording"),
+    ],
+)
+def test_real_process_reports_errors_in_one_line(
+    args: list[str], status: int, fragment: str, recording: Path, tmp_path: Path
+) -> None:
+    proc = run_command(*(a.format(missing=tmp_path / "missing.csv", rec=recording) for a in args))
+    assert proc.returncode == status
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and fragment in lines[0], proc.stderr
+
+
+@pytest.mark.realdata
+def test_the_dataset_test_file_tags_from_the_command_line(data_root: Path, tmp_path: Path) -> None:
+    path = data_root / "recorded_trackfiles" / ".TestScenarioForScripts" / "vehicle_tracks_000.csv"
+    if not path.is_file():
+        pytest.skip(f"{path} not present")
+    out = tmp_path / "events.csv"
+    result = invoke(path, "--out", out)
+    assert result.exit_code == 0, result.stderr
+    assert len(read_csv(out)) > 0

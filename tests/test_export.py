@@ -1,0 +1,191 @@
+"""``idenet export``: a checked opset-17 graph with its metadata, onnxruntime/torch parity, and int8.
+
+Small random-weight checkpoints keep these fast; the last tests check the shipped model against the
+shipped checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="export needs torch (pip install 'idenet[train]')")
+onnx = pytest.importorskip("onnx", reason="export needs onnx (pip install 'idenet[train]')")
+
+import onnxruntime as ort  # noqa: E402
+import typer  # noqa: E402
+from typer.testing import CliRunner  # noqa: E402
+
+import export.pipeline  # noqa: E402
+from cli import export_cmd  # noqa: E402
+from export.metadata import weights_digest  # noqa: E402
+from export.onnx_export import IR_VERSION, OPSET, TagGraph, to_onnx  # noqa: E402
+from export.parity import BATCH_SIZES, LENGTHS, TOLERANCE, ParityReport, random_batch  # noqa: E402
+from export.pipeline import ExportError, export_checkpoint, real_recordings  # noqa: E402
+from export.quantize import agreement  # noqa: E402
+from idenet_infer import DEFAULT_MODEL, ModelInfo, Tagger  # noqa: E402
+from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
+from idenet_train.model import IDENet, ModelConfig  # noqa: E402
+from tests import scenes  # noqa: E402
+from tests.dataset_helpers import combine  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+TYPES = ["noticing", "yielding", "caution"]
+RANDOM_CASES = len(BATCH_SIZES) * len(LENGTHS)
+
+
+def tiny_checkpoint(path: Path, variant: str = "mixed", dropout: float = 0.01) -> Path:
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant=variant, hidden=16, heads=2, blocks=1, dropout=dropout, pos_scale=20.0, vel_scale=5.0)
+    metrics = {"test": {"whether_acc": 0.9}}
+    ckpt = Checkpoint(IDENet(cfg).eval(), TYPES, 100, {"epochs": 3}, {"scenarios": ["FT"]}, metrics)
+    save_checkpoint(path, ckpt)
+    return path
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    columns = combine(scenes.crossing(1.0), scenes.stop_and_pass(), scenes.following(), scenes.merging())
+    return scenes.write_csv(columns, tmp_path_factory.mktemp("scene") / "vehicle_tracks_000.csv")
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory: pytest.TempPathFactory, scene_file: Path) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("export")
+    ckpt = tiny_checkpoint(folder / "tiny.pt")
+    export_checkpoint(ckpt, folder / "tiny.onnx", recordings=[scene_file])
+    return ckpt, folder / "tiny.onnx"
+
+
+def test_export_is_a_checked_opset_17_graph_with_dynamic_batch_and_time(exported: tuple[Path, Path]) -> None:
+    _, out = exported
+    model = onnx.load(out)
+    onnx.checker.check_model(model, full_check=True)
+    assert model.ir_version == IR_VERSION == 8
+    assert [(o.domain, o.version) for o in model.opset_import] == [("", OPSET)] and OPSET == 17
+    dims = {i.name: [d.dim_param or d.dim_value for d in i.type.tensor_type.shape.dim] for i in model.graph.input}
+    assert dims == {"raw": ["batch", "time", 2, 6], "mask": ["batch", "time"]}
+    assert [o.name for o in model.graph.output] == ["p_whether", "p_when", "p_what"]
+
+
+def test_graph_holds_the_heads_but_not_the_trajectory_predictor(exported: tuple[Path, Path]) -> None:
+    ckpt_path, out = exported
+    model = load_checkpoint(ckpt_path).model
+    weights = sum(int(np.prod(t.dims)) for t in onnx.load(out).graph.initializer)
+    tag_part = sum(p.numel() for n, p in model.named_parameters() if not n.startswith(("history", "type_ex", "future")))
+    assert weights < tag_part * 1.05 < sum(p.numel() for p in model.parameters())
+
+
+def test_metadata_carries_what_inference_needs(exported: tuple[Path, Path]) -> None:
+    _, out = exported
+    props = {p.key: p.value for p in onnx.load(out).metadata_props}
+    info = ModelInfo.from_metadata(props, str(out))
+    assert info.type_names == tuple(TYPES) and info.frame_interval_ms == 100
+    assert info.features == ("x", "y", "vx", "vy", "cos_psi", "sin_psi")
+    assert info.model_config["pos_scale"] == 20.0 and info.model_config["vel_scale"] == 5.0
+    assert info.train_data == {"scenarios": ["FT"]} and info.metrics == {"test": {"whether_acc": 0.9}}
+    assert info.train_config == {"epochs": 3} and info.quantization == "none"
+    assert info.proximity_m == 60.0 and info.model_version.startswith("idenet-mixed-h16-")
+    assert json.loads(props["idenet.inputs"])["raw"]["shape"] == ["batch", "time", 2, 6]
+
+
+@pytest.mark.parametrize("variant", ["mixed", "lstm", "transformer"])
+def test_onnxruntime_matches_torch_for_every_variant(variant: str, tmp_path: Path, scene_file: Path) -> None:
+    # dropout 0.5: a graph traced in training mode would be far off (and random)
+    ckpt = tiny_checkpoint(tmp_path / "m.pt", variant, dropout=0.5)
+    report = export_checkpoint(ckpt, tmp_path / "m.onnx", recordings=[scene_file])
+    assert report.parity.ok and report.parity.cases > RANDOM_CASES  # random batches plus the scene's pairs
+    assert max(report.parity.max_abs_diff.values()) <= TOLERANCE
+    # and independently of the export's own check, on a batch it never saw
+    graph = TagGraph(load_checkpoint(ckpt).model).eval()
+    session = ort.InferenceSession(str(tmp_path / "m.onnx"), providers=["CPUExecutionProvider"])
+    for batch, length in ((1, 7), (5, 123)):
+        raw, mask = random_batch(np.random.default_rng(batch), batch, length)
+        with torch.no_grad():
+            expected = [t.numpy() for t in graph(torch.from_numpy(raw), torch.from_numpy(mask))]
+        got = session.run(None, {"raw": raw, "mask": mask})
+        np.testing.assert_allclose(got[0], expected[0], atol=TOLERANCE)
+        np.testing.assert_allclose(got[1][mask], expected[1][mask], atol=TOLERANCE)
+        np.testing.assert_allclose(got[2][mask], expected[2][mask], atol=TOLERANCE)
+
+
+def test_parity_on_real_pairs_when_the_data_is_there(tmp_path: Path, data_root: Path) -> None:
+    recordings = real_recordings(data_root)
+    assert recordings, "no agreement recording under the data root"
+    report = export_checkpoint(tiny_checkpoint(tmp_path / "m.pt"), tmp_path / "m.onnx", recordings=recordings[:1])
+    assert report.parity.ok and report.parity.cases == RANDOM_CASES + 1 + 48 // 8  # 48 real pairs: 1 alone, 8 per batch
+
+
+def test_export_writes_nothing_when_parity_fails(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "idenet.onnx"
+    out.write_bytes(b"previous model")
+    bad = ParityReport({"p_whether": 0.0, "p_when": 3e-3, "p_what": 0.0}, 1)
+    monkeypatch.setattr(export.pipeline, "check_parity", lambda *_: bad)
+    with pytest.raises(ExportError, match=r"p_when 3\.0e-03"):
+        export_checkpoint(tiny_checkpoint(tmp_path / "m.pt"), out, recordings=[])
+    assert out.read_bytes() == b"previous model"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["idenet.onnx", "m.pt"]
+
+
+def test_int8_export_is_quantised_loads_in_the_sdk_and_reports_agreement(tmp_path: Path, scene_file: Path) -> None:
+    ckpt = tiny_checkpoint(tmp_path / "m.pt")
+    report = export_checkpoint(ckpt, tmp_path / "m.onnx", int8=True, recordings=[scene_file])
+    assert report.int8_out == tmp_path / "m.int8.onnx"
+    ops = {n.op_type for n in onnx.load(report.int8_out).graph.node}
+    assert {"DynamicQuantizeLinear", "MatMulInteger"} & ops or "DynamicQuantizeLSTM" in ops
+    tagger = Tagger(report.int8_out)
+    assert tagger.info.quantization == "dynamic-int8" and tagger.type_names == tuple(TYPES)
+    agree = report.int8_agreement
+    assert agree is not None and agree.pairs > 0
+    assert 0.0 <= agree.whether <= 1.0
+
+
+def test_agreement_of_a_tagging_with_itself_is_perfect(exported: tuple[Path, Path], scene_file: Path) -> None:
+    results = Tagger(exported[1]).tag(scene_file)
+    same = agreement([results], [results])
+    assert same.pairs == sum(not p.pruned for p in results)
+    assert same.whether == 1.0
+    assert same.window_pairs == 0 or same.window_iou == 1.0
+    assert same.type_frames == 0 or same.types == 1.0
+
+
+def test_export_command_writes_the_model_and_reports_errors_in_one_line(tmp_path: Path) -> None:
+    app = typer.Typer()
+    export_cmd.register(app)
+    app.command("noop")(lambda: None)  # two commands, so "export" is addressed by name as in `idenet`
+    runner = CliRunner()
+    ckpt = tiny_checkpoint(tmp_path / "m.pt")
+    ok = runner.invoke(app, ["export", str(ckpt), "--out", str(tmp_path / "m.onnx")])
+    assert ok.exit_code == 0, ok.stderr
+    assert "parity over" in ok.stderr and Tagger(tmp_path / "m.onnx").type_names == tuple(TYPES)
+    bad = tmp_path / "bad.pt"
+    bad.write_text("not a checkpoint")
+    failed = runner.invoke(app, ["export", str(bad), "--out", str(tmp_path / "x.onnx")])
+    assert failed.exit_code == 1
+    assert failed.stderr.strip().splitlines() == [f"error: {bad}: not an IDE-Net checkpoint (UnpicklingError)"]
+    assert not (tmp_path / "x.onnx").exists()
+
+
+def test_shipped_model_is_the_export_of_the_shipped_checkpoint() -> None:
+    ckpt = load_checkpoint(REPO / "models" / "idenet.pt")
+    tagger = Tagger(DEFAULT_MODEL)
+    assert tagger.info.model_version.endswith(weights_digest(ckpt.model))
+    assert tagger.type_names == tuple(ckpt.type_names)
+    assert (REPO / "models" / "idenet.onnx").resolve() == DEFAULT_MODEL
+    raw, mask = random_batch(np.random.default_rng(0), 4, 100)
+    with torch.no_grad():
+        expected = [t.numpy() for t in TagGraph(ckpt.model).eval()(torch.from_numpy(raw), torch.from_numpy(mask))]
+    got = tagger.run(raw, mask)
+    assert max(float(np.abs(g[mask] - e[mask]).max()) for g, e in zip(got[1:], expected[1:], strict=True)) <= TOLERANCE
+    assert float(np.abs(got[0] - expected[0]).max()) <= TOLERANCE
+
+
+def test_to_onnx_traces_in_eval_mode_even_from_a_training_model() -> None:
+    torch.manual_seed(0)
+    model = IDENet(ModelConfig(hidden=16, heads=2, blocks=1, dropout=0.5)).train()
+    proto = to_onnx(Checkpoint(model, TYPES))
+    assert not any(n.op_type == "Dropout" for n in proto.graph.node)
+    assert model.training  # the caller's model is left as it was

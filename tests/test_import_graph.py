@@ -1,0 +1,84 @@
+"""The SDK and ``idenet-tag`` run where torch, pandas and lanelet2 cannot be imported.
+
+Each check runs in a fresh interpreter whose import system refuses the training-side packages (a meta
+path finder installed before anything else), tags a generated scene with the shipped model, and
+reports which forbidden modules ended up loaded (none may).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+from tests import scenes
+
+REPO = Path(__file__).resolve().parents[1]
+#: Training/export-only packages: the SDK may use none of them. typer/rich/click are blocked for the SDK
+#: (they belong to the command line only).
+TRAINING_ONLY = ("torch", "pandas", "lanelet2", "onnx", "matplotlib", "scipy")
+CLI_ONLY = ("typer", "rich", "click")
+
+BLOCKER = textwrap.dedent(
+    """
+    import importlib.abc, sys
+    BLOCKED = set(sys.argv[1].split(","))
+    class Block(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] in BLOCKED:
+                raise ImportError(f"{name} is blocked in this test")
+            return None
+    sys.meta_path.insert(0, Block())
+    sys.argv = sys.argv[1:]
+    """
+)
+
+
+def _run(blocked: tuple[str, ...], body: str, *args: str) -> subprocess.CompletedProcess:
+    code = BLOCKER + textwrap.dedent(body)
+    return subprocess.run(
+        [sys.executable, "-c", code, ",".join(blocked), *args], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_sdk_tags_a_scene_without_training_or_cli_packages(tmp_path: Path) -> None:
+    track_file = scenes.write_csv(scenes.crossing(1.0), tmp_path / "vehicle_tracks_000.csv")
+    blocked = TRAINING_ONLY + CLI_ONLY
+    proc = _run(
+        blocked,
+        """
+        import sys
+        from idenet_infer import load_tracks, tag_pairs
+        results = tag_pairs(load_tracks(sys.argv[1]))
+        loaded = sorted({m.split(".")[0] for m in sys.modules} & BLOCKED)
+        print(len(results), results[0].track_id_1, results[0].track_id_2, "loaded:", ",".join(loaded) or "none")
+        """,
+        str(track_file),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1", "1", "2", "loaded:", "none"]
+
+
+def test_blocker_really_blocks() -> None:
+    proc = _run(("torch",), "import torch\n")
+    assert proc.returncode != 0 and "torch is blocked in this test" in proc.stderr
+
+
+def test_idenet_tag_runs_without_training_packages(tmp_path: Path) -> None:
+    track_file = scenes.write_csv(scenes.crossing(1.0), tmp_path / "vehicle_tracks_000.csv")
+    out = tmp_path / "events.csv"
+    proc = _run(
+        TRAINING_ONLY,
+        """
+        import sys
+        from cli.tag import main
+        sys.argv = ["idenet-tag", *sys.argv[1:]]
+        main()
+        """,
+        str(track_file),
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_text().splitlines()[1].startswith("1,2,")
