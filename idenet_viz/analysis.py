@@ -115,8 +115,9 @@ def _subsample(n: int, limit: int, rng: np.random.Generator) -> np.ndarray:
     return np.arange(n) if n <= limit else np.sort(rng.choice(n, size=limit, replace=False))
 
 
-def _type_legend(ax, type_names: Sequence[str], types: np.ndarray, **kwargs) -> None:
-    """Legend of the types present in ``types`` (paper order), each with its number of steps."""
+def _type_legend(fig, type_names: Sequence[str], types: np.ndarray) -> None:
+    """Legend of the types present in ``types`` (paper order) with their numbers of steps, below the
+    axes so that it never hides points."""
     from matplotlib.lines import Line2D
 
     handles = [
@@ -131,7 +132,7 @@ def _type_legend(ax, type_names: Sequence[str], types: np.ndarray, **kwargs) -> 
         for c in canonical_order(type_names)
         if (types == c).any()
     ]
-    ax.legend(handles=handles, **kwargs)
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=9, frameon=False)
 
 
 def plot_distance_speed(
@@ -172,7 +173,7 @@ def plot_distance_speed(
             ax_kde.contour(gx, gy, density, levels=levels, colors=[colour], linewidths=1.2)
         peak = np.unravel_index(np.argmax(density), density.shape)
         ax_kde.plot(gx[peak], gy[peak], "x", color=colour, ms=9, mew=2)
-    _type_legend(ax_pts, type_names, steps.type_index, loc="upper right", fontsize=9, title="type (steps)")
+    _type_legend(fig, type_names, steps.type_index)
     ax_pts.set_title("in-window steps, coloured by type", fontsize=10)
     ax_kde.set_title("Gaussian KDE per type: 25/50/75 % regions, × = peak", fontsize=10)
     for ax in (ax_pts, ax_kde):
@@ -213,7 +214,7 @@ def plot_tsne(
     for c in canonical_order(type_names):
         sel = types == c
         ax.scatter(embedded[sel, 0], embedded[sel, 1], s=5, alpha=0.6, linewidths=0, color=type_colour(type_names[c]))
-    _type_legend(ax, type_names, types, loc="best", fontsize=9, title="type (steps)")
+    _type_legend(fig, type_names, types)
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title(f"{title}\n{len(pick):,} in-window steps, features before the what head", fontsize=10)
