@@ -37,6 +37,11 @@ class Models:
             self.graph(torch.from_numpy(raw), torch.from_numpy(mask))
 
 
+def benchmarks_disabled(config: pytest.Config) -> bool:
+    """pytest-benchmark's rule: ``--benchmark-disable`` (the project default) unless ``--benchmark-enable``."""
+    return bool(config.getoption("benchmark_disable")) and not config.getoption("benchmark_enable")
+
+
 def checkpoint_path() -> Path:
     return Path(os.environ.get("IDENET_BENCH_CHECKPOINT", REPO / "models" / "idenet.pt"))
 

@@ -16,21 +16,22 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.tag import app
-from tests.bench.inference_models import THREADS, Models, build_models, pair_100_steps
+from tests.bench.inference_models import THREADS, Models, benchmarks_disabled, build_models, pair_100_steps
 
 FULL_RECORDING = "DR_USA_Roundabout_FT/vehicle_tracks_000.csv.gz"
 BATCH = 64
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _only_when_benchmarking(request: pytest.FixtureRequest) -> None:
+    """Module scope, so it runs before the (module-scoped) export of the benchmark models."""
+    if benchmarks_disabled(request.config):
+        pytest.skip("timing: runs with --benchmark-enable")
+
+
 @pytest.fixture(scope="module")
 def models(tmp_path_factory: pytest.TempPathFactory) -> Models:
     return build_models(tmp_path_factory.mktemp("bench"))
-
-
-@pytest.fixture(autouse=True)
-def _only_when_benchmarking(benchmark) -> None:
-    if benchmark.disabled:
-        pytest.skip("timing: runs with --benchmark-enable")
 
 
 def _runner(models: Models, engine: str):
