@@ -323,6 +323,8 @@ def plot_training_curves(
 ) -> Path:
     """One small panel per training loss and validation metric, against the epoch."""
     require_matplotlib()
+    from matplotlib.ticker import MaxNLocator
+
     panels = _curves(records, type_names)
     if not panels:
         raise ValueError("the metrics log has no numeric train or val entries")
@@ -338,6 +340,7 @@ def plot_training_curves(
             ax.legend(fontsize=7, loc="best")
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("epoch", fontsize=8)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
     for ax in axes[len(panels) :]:
