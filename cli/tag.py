@@ -102,7 +102,7 @@ def _recordings(options: TagOptions) -> list[Path]:
 def _tag_recording(tagger: Tagger, path: Path, options: TagOptions) -> TagResults:
     """Load, tag (with a progress bar on stderr) and write the outputs of one recording."""
     tracks = load_tracks(path)
-    stderr.print(f"{path}: {len(tracks.ids)} tracks, {len(tracks)} rows")
+    stderr.print(f"{path}: {len(tracks.ids)} tracks, {len(tracks)} rows", markup=False)
     with Progress(
         TextColumn("tagging"), BarColumn(), MofNCompleteColumn(), TextColumn("pairs"), TimeElapsedColumn(),
         console=stderr, transient=True, disable=not stderr.is_terminal,
@@ -124,7 +124,7 @@ def _tag_recording(tagger: Tagger, path: Path, options: TagOptions) -> TagResult
         tables.append((options.frames, results.frame_rows(), frame_columns(results.type_names)))
     write_tables(tables)
     for path_out, rows, _ in tables:
-        stderr.print(f"wrote {path_out} ({len(rows)} rows)")
+        stderr.print(f"wrote {path_out} ({len(rows)} rows)", markup=False)
     return results
 
 
@@ -132,7 +132,8 @@ def _summary(results: TagResults) -> None:
     """The readable stdout report: counts, then the most confident interacting pairs."""
     interacting = results.interacting
     stdout.print(
-        f"{results.source}: {len(results)} pairs, {len(interacting)} interacting (model {results.model_version})"
+        f"{results.source}: {len(results)} pairs, {len(interacting)} interacting (model {results.model_version})",
+        markup=False,
     )
     if not interacting:
         return

@@ -53,8 +53,10 @@ def weights_digest(model: torch.nn.Module) -> str:
 def build_metadata(ckpt: Checkpoint, quantization: str = "none") -> dict[str, str]:
     """``metadata_props`` for an export of ``ckpt``: every key of the SDK contract, JSON-encoded."""
     cfg = ckpt.config
-    if len(ckpt.type_names) != cfg.n_types:
-        raise ValueError(f"checkpoint names {len(ckpt.type_names)} types but its model has {cfg.n_types}")
+    # Lower case: the names become column names (p_noticing) and patterns (noticing>yielding).
+    type_names = [name.strip().lower() for name in ckpt.type_names]
+    if len(type_names) != cfg.n_types or len(set(type_names)) != len(type_names) or not all(type_names):
+        raise ValueError(f"checkpoint type names {ckpt.type_names} do not name its {cfg.n_types} types uniquely")
     values = {
         "format": METADATA_FORMAT,
         "model_version": f"idenet-{cfg.variant}-h{cfg.hidden}-{weights_digest(ckpt.model)}",
@@ -62,7 +64,7 @@ def build_metadata(ckpt: Checkpoint, quantization: str = "none") -> dict[str, st
         "inputs": INPUTS,
         "outputs": OUTPUTS,
         "frame_interval_ms": ckpt.frame_interval_ms,
-        "type_names": list(ckpt.type_names),
+        "type_names": type_names,
         "thresholds": THRESHOLDS,
         "proximity_m": PROXIMITY_M,
         "model_config": cfg.to_dict(),

@@ -2,11 +2,15 @@
 
 Raw probability differences say little about whether int8 is usable, so the agreement is measured on
 what users read: the interacting decision, the window, and the per-frame type, on real pairs.
+
+Dynamic quantisation picks activation ranges per call, over the whole batch, so an int8 model's output
+for a pair depends slightly on which pairs share its batch (fp32 outputs do not).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +29,15 @@ def quantize_int8(model: onnx.ModelProto) -> onnx.ModelProto:
     with tempfile.TemporaryDirectory() as tmp:
         src, dst = Path(tmp) / "fp32.onnx", Path(tmp) / "int8.onnx"
         onnx.save(model, src)
-        quantize_dynamic(src, dst, weight_type=QuantType.QInt8)
+        # quantize_dynamic logs advice to run its pre-processing (shape inference) on the root logger;
+        # this graph is already shape-annotated by the exporter, so the advice is noise here.
+        root = logging.getLogger()
+        level = root.level
+        root.setLevel(logging.ERROR)
+        try:
+            quantize_dynamic(src, dst, weight_type=QuantType.QInt8)
+        finally:
+            root.setLevel(level)
         quantized = onnx.load(dst)
     quantized.ir_version = IR_VERSION
     del quantized.metadata_props[:]

@@ -173,7 +173,7 @@ def test_shipped_model_is_the_export_of_the_shipped_checkpoint() -> None:
     ckpt = load_checkpoint(REPO / "models" / "idenet.pt")
     tagger = Tagger(DEFAULT_MODEL)
     assert tagger.info.model_version.endswith(weights_digest(ckpt.model))
-    assert tagger.type_names == tuple(ckpt.type_names)
+    assert tagger.type_names == tuple(t.lower() for t in ckpt.type_names)
     assert (REPO / "models" / "idenet.onnx").resolve() == DEFAULT_MODEL
     raw, mask = random_batch(np.random.default_rng(0), 4, 100)
     with torch.no_grad():
@@ -181,6 +181,16 @@ def test_shipped_model_is_the_export_of_the_shipped_checkpoint() -> None:
     got = tagger.run(raw, mask)
     assert max(float(np.abs(g[mask] - e[mask]).max()) for g, e in zip(got[1:], expected[1:], strict=True)) <= TOLERANCE
     assert float(np.abs(got[0] - expected[0]).max()) <= TOLERANCE
+
+
+def test_type_names_are_exported_lower_case_and_must_be_unique(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    model = IDENet(ModelConfig(hidden=16, heads=2, blocks=1)).eval()
+    proto = to_onnx(Checkpoint(model, ["Yielding", "Caution", "Noticing"]))
+    props = {p.key: p.value for p in proto.metadata_props}
+    assert json.loads(props["idenet.type_names"]) == ["yielding", "caution", "noticing"]
+    with pytest.raises(ValueError, match="do not name its 3 types uniquely"):
+        to_onnx(Checkpoint(model, ["Yielding", "yielding", "Noticing"]))
 
 
 def test_to_onnx_traces_in_eval_mode_even_from_a_training_model() -> None:

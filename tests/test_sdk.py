@@ -198,6 +198,15 @@ def test_unusable_model_files_raise_model_error(tmp_path: Path) -> None:
         Tagger(garbage)
 
 
+def test_an_onnx_file_without_idenet_metadata_is_refused(tmp_path: Path) -> None:
+    onnx = pytest.importorskip("onnx", reason="writing a foreign model needs onnx")
+    model = onnx.load(DEFAULT_MODEL)
+    del model.metadata_props[:]
+    onnx.save(model, tmp_path / "foreign.onnx")
+    with pytest.raises(ModelError, match=r"not an IDE-Net model \(metadata idenet.format missing\)"):
+        Tagger(tmp_path / "foreign.onnx")
+
+
 def test_longest_run_and_pattern_rules() -> None:
     assert longest_run(np.array([0, 1, 1, 0, 1, 1, 1, 0], bool)) == (4, 6)
     assert longest_run(np.array([1, 1, 0, 1, 1], bool)) == (0, 1)  # earliest on ties
