@@ -91,8 +91,9 @@ def set_metadata(model: onnx.ModelProto, props: dict[str, str]) -> None:
 
 def write_atomic(model: onnx.ModelProto, out: str | os.PathLike) -> Path:
     """Serialise ``model`` to ``out`` via a temporary file in the same folder, so a failure never leaves
-    a half-written model where the SDK would load it."""
-    out = Path(out)
+    a half-written model where the SDK would load it. A symlink (``models/idenet.onnx``) is written
+    through, not replaced."""
+    out = Path(os.path.realpath(out))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")  # open() honours the umask, unlike mkstemp
     try:

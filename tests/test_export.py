@@ -183,6 +183,16 @@ def test_shipped_model_is_the_export_of_the_shipped_checkpoint() -> None:
     assert float(np.abs(got[0] - expected[0]).max()) <= TOLERANCE
 
 
+def test_export_through_a_symlink_updates_its_target(tmp_path: Path) -> None:
+    target = tmp_path / "package" / "idenet.onnx"
+    target.parent.mkdir()
+    target.write_bytes(b"old")
+    link = tmp_path / "idenet.onnx"
+    link.symlink_to(target)
+    export_checkpoint(tiny_checkpoint(tmp_path / "m.pt"), link, recordings=[])
+    assert link.is_symlink() and Tagger(link).type_names == tuple(TYPES)
+
+
 def test_type_names_are_exported_lower_case_and_must_be_unique(tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = IDENet(ModelConfig(hidden=16, heads=2, blocks=1)).eval()
