@@ -58,7 +58,7 @@ class ModelConfig:
 
 
 PRESETS: dict[str, ModelConfig] = {
-    "small": ModelConfig(hidden=64, heads=4, blocks=1),
+    "small": ModelConfig(hidden=32, heads=4, blocks=1),  # CPU budget: ~5 min per epoch on all five scenarios
     "paper": ModelConfig(hidden=384, heads=16, blocks=2),
 }
 
