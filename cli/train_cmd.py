@@ -1,0 +1,75 @@
+"""``idenet train``: multi-task training on the label cache, best checkpoint by validation."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+DEFAULT_CACHE = Path("cache/labels")
+
+
+def train(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Run folder: metrics.jsonl, best.pt, last.pt.")],
+    data: Annotated[Path, typer.Option("--data", help="Label cache written by `idenet label` "
+                                       "(DIR/<scenario>/<recording>.npz), not the dataset root.")] = DEFAULT_CACHE,
+    scenario: Annotated[list[str] | None, typer.Option("--scenario", "-s", help="Scenario (full or short name, "
+                                                       "e.g. FT); repeat for several; default all cached.")] = None,
+    config: Annotated[str, typer.Option("--config", "-c", help="Preset: small (CPU, default) or paper.")] = "small",
+    epochs: Annotated[int | None, typer.Option("--epochs", min=1, help="Override the preset's epochs.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Override the preset's seed.")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue from OUT/last.pt.")] = False,
+) -> None:
+    """Train IDE-Net on the training recordings and select on the validation recordings.
+
+    Example: idenet train --data cache/labels --config small --out runs/small
+    """
+    from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios
+    from idenet_train.data_root import short_name
+    from idenet_train.train import preset
+    from idenet_train.train import train as run_training
+
+    try:
+        cfg = preset(config)
+        cache = resolve_cache(data)
+        names = resolve_scenarios(cache, scenario)
+        train_set, val_set = load_split(cache, names, "train"), load_split(cache, names, "val")
+    except (ValueError, DataError, FileNotFoundError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    if resume and not (out / "last.pt").is_file():
+        typer.echo(f"error: --resume: {out / 'last.pt'} does not exist", err=True)
+        raise typer.Exit(2)
+    cfg = replace(cfg, epochs=epochs or cfg.epochs, seed=cfg.seed if seed is None else seed)
+    info = data_info(cache, names, train_set, val_set)
+    typer.echo(f"train {len(train_set)} pairs, val {len(val_set)} pairs, scenarios {', '.join(map(short_name, names))}",
+               err=True)
+    result = run_training(train_set, val_set, cfg, out, resume=resume, data_info=info)
+    val = result.best.metrics["val"]
+    typer.echo(
+        f"best epoch {result.best_epoch}: val whether acc {val['whether_acc']:.3f}, "
+        f"when IoU@0.6 acc {val['when_iou_acc']:.3f}; types {result.best.type_names}; "
+        f"{result.seconds / 60:.1f} min -> {out / 'best.pt'}"
+    )
+
+
+def data_info(cache: Path, scenarios: list[str], train_set, val_set) -> dict:
+    """What the checkpoint records about its data: scenarios, recordings per split, sample counts."""
+    import numpy as np
+
+    return {
+        "cache": str(cache),
+        "scenarios": scenarios,
+        "split_rule": "recording index % 10: 0 test, 1 val, else train (idenet_train.splits)",
+        "train_recordings": sorted({f"{s}/{r}" for s, r in zip(train_set.scenario, train_set.recording, strict=True)}),
+        "val_recordings": sorted({f"{s}/{r}" for s, r in zip(val_set.scenario, val_set.recording, strict=True)}),
+        "n_train": len(train_set),
+        "n_val": len(val_set),
+        "n_train_labelled": int(np.sum(train_set.whether != -100)),
+    }
+
+
+def register(app: typer.Typer) -> None:
+    app.command("train")(train)

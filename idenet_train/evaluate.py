@@ -1,0 +1,193 @@
+"""Evaluation of a trained IDE-Net on whole pairs: whether/when accuracy, type shares and confidence.
+
+Definitions (the paper's, made exact where it is silent):
+- whether accuracy: over pairs labelled 0/1, predicted interacting when p_whether > 0.5;
+- when IoU@0.6 accuracy: over positive pairs with a labelled window; the predicted window is the
+  **longest run of consecutive steps with p_when > 0.5** (no run: IoU 0); correct when IoU > 0.6;
+- type shares: argmax type over the steps inside every pair's predicted window;
+- confident share: of those window steps, the share whose top type probability exceeds 0.9;
+- rotation agreement: of those window steps, the share whose argmax type is the same under two
+  random rotations of the pair.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from idenet_train.batching import lengths_of, make_batch, sequential_batches
+from idenet_train.model import IDENet
+
+TYPE_NAMES = ("Noticing", "Yielding", "Caution")
+IOU_THRESHOLD = 0.6
+CONFIDENT = 0.9
+
+
+@dataclass
+class Predictions:
+    """Per-pair and per-step outputs, laid out like Samples (steps concatenated, ``offsets`` [N+1])."""
+
+    p_whether: np.ndarray  # [N]
+    p_when: np.ndarray  # [S]
+    p_what: np.ndarray  # [S,C]
+    offsets: np.ndarray  # [N+1]
+
+    def steps(self, i: int) -> slice:
+        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+
+
+@torch.no_grad()
+def predict(model: IDENet, samples, batch_size: int = 64, rotation_seed: int | None = None) -> Predictions:
+    """Run :meth:`IDENet.tag` over every whole pair; ``rotation_seed`` rotates each pair by a random angle."""
+    model.eval()
+    lengths = lengths_of(samples)
+    n, S = len(lengths), int(samples.offsets[-1])
+    p_whether = np.zeros(n, dtype=np.float32)
+    p_when = np.zeros(S, dtype=np.float32)
+    p_what = np.zeros((S, model.cfg.n_types), dtype=np.float32)
+    angles = None
+    if rotation_seed is not None:
+        angles = np.random.default_rng(rotation_seed).uniform(0, 2 * np.pi, n).astype(np.float32)
+    for index in sequential_batches(lengths, batch_size):
+        batch = make_batch(samples, index)
+        angle = None if angles is None else torch.from_numpy(angles[index])
+        out = model.tag(batch.raw, batch.mask, angle)
+        when, what = out["p_when"].numpy(), out["p_what"].numpy()
+        p_whether[index] = out["p_whether"].numpy()
+        for b, i in enumerate(index):
+            steps = slice(int(samples.offsets[i]), int(samples.offsets[i + 1]))
+            p_when[steps] = when[b, : lengths[i]]
+            p_what[steps] = what[b, : lengths[i]]
+    return Predictions(p_whether, p_when, p_what, np.asarray(samples.offsets))
+
+
+def longest_run(active: np.ndarray) -> tuple[int, int]:
+    """Inclusive (start, end) of the longest run of True in ``active``; (-1, -1) when there is none."""
+    if not active.any():
+        return -1, -1
+    padded = np.concatenate([[False], active, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    starts, ends = edges[::2], edges[1::2]
+    k = int(np.argmax(ends - starts))
+    return int(starts[k]), int(ends[k] - 1)
+
+
+def iou(a: tuple[int, int], b: tuple[int, int]) -> float:
+    """IoU of two inclusive step windows; 0 when either is empty (start -1)."""
+    if a[0] < 0 or b[0] < 0:
+        return 0.0
+    inter = min(a[1], b[1]) - max(a[0], b[0]) + 1
+    union = max(a[1], b[1]) - min(a[0], b[0]) + 1
+    return max(inter, 0) / union
+
+
+def predicted_windows(preds: Predictions) -> list[tuple[int, int]]:
+    return [longest_run(preds.p_when[preds.steps(i)] > 0.5) for i in range(len(preds.p_whether))]
+
+
+def window_steps(preds: Predictions, windows: list[tuple[int, int]]) -> np.ndarray:
+    """Global step indices of every step inside a predicted window."""
+    parts = [np.arange(preds.offsets[i] + s, preds.offsets[i] + e + 1) for i, (s, e) in enumerate(windows) if s >= 0]
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+
+def whether_when_metrics(samples, preds: Predictions, whether_from_when: bool = False) -> dict:
+    """Whether accuracy and when IoU@0.6 accuracy (see the module docstring).
+
+    ``whether_from_when`` reads the pair decision from the when head (a window exists), as the paper does
+    for its when-only ablation.
+    """
+    windows = predicted_windows(preds)
+    labelled = samples.whether != -100
+    decided = np.array([s >= 0 for s, _ in windows]) if whether_from_when else preds.p_whether > 0.5
+    whether_acc = float((decided[labelled] == (samples.whether[labelled] == 1)).mean()) if labelled.any() else None
+    positives = np.flatnonzero((samples.whether == 1) & (samples.when_start >= 0))
+    ious = np.array([iou(windows[i], (int(samples.when_start[i]), int(samples.when_end[i]))) for i in positives])
+    return {
+        "whether_acc": whether_acc,
+        "when_iou_acc": float((ious > IOU_THRESHOLD).mean()) if len(ious) else None,
+        "when_mean_iou": float(ious.mean()) if len(ious) else None,
+        "n_labelled": int(labelled.sum()),
+        "n_positive": len(positives),
+    }
+
+
+def type_metrics(preds: Predictions, preds_rotated: Predictions | None = None) -> dict:
+    """Type shares, confident share and (given a second rotation) rotation agreement over window steps."""
+    steps = window_steps(preds, predicted_windows(preds))
+    C = preds.p_what.shape[1]
+    if len(steps) == 0:
+        return {"window_steps": 0, "type_shares": [None] * C, "confident_share": None, "rotation_agreement": None}
+    what = preds.p_what[steps]
+    top = what.argmax(axis=1)
+    result = {
+        "window_steps": len(steps),
+        "type_shares": (np.bincount(top, minlength=C) / len(steps)).tolist(),
+        "confident_share": float((what.max(axis=1) > CONFIDENT).mean()),
+        "rotation_agreement": None,
+    }
+    if preds_rotated is not None:
+        result["rotation_agreement"] = float((preds_rotated.p_what[steps].argmax(axis=1) == top).mean())
+    return result
+
+
+def step_signature(samples) -> tuple[np.ndarray, np.ndarray]:
+    """Per step: the distance between the two agents (m) and the norm of their relative velocity (m/s)."""
+    f = samples.features
+    distance = np.linalg.norm(f[:, 0, 0:2] - f[:, 1, 0:2], axis=-1)
+    rel_speed = np.linalg.norm(f[:, 0, 2:4] - f[:, 1, 2:4], axis=-1)
+    return distance, rel_speed
+
+
+def name_types(samples, preds: Predictions) -> tuple[list[str], dict]:
+    """Names in output order, from each type's mean distance and relative speed over window steps.
+
+    The paper's analysis: Yielding has the smallest relative distance, Caution the smallest relative
+    speed (of the remaining types), Noticing is the remaining one (larger distance and speed). A type
+    that never wins a window step ranks last on both signatures.
+    """
+    C = preds.p_what.shape[1]
+    if len(TYPE_NAMES) != C:
+        return [f"type_{c}" for c in range(C)], {}
+    steps = window_steps(preds, predicted_windows(preds))
+    distance, rel_speed = step_signature(samples)
+    top = preds.p_what[steps].argmax(axis=1) if len(steps) else np.zeros(0, dtype=np.int64)
+    mean_d = np.array([distance[steps][top == c].mean() if (top == c).any() else np.inf for c in range(C)])
+    mean_v = np.array([rel_speed[steps][top == c].mean() if (top == c).any() else np.inf for c in range(C)])
+    yielding = int(np.argmin(mean_d))
+    rest = [c for c in range(C) if c != yielding]
+    caution = min(rest, key=lambda c: mean_v[c])
+    names = [""] * C
+    names[yielding], names[caution] = "Yielding", "Caution"
+    names[next(c for c in rest if c != caution)] = "Noticing"
+    signature = {
+        names[c]: {"mean_distance_m": _finite(mean_d[c]), "mean_rel_speed_mps": _finite(mean_v[c])} for c in range(C)
+    }
+    return names, signature
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def evaluate(
+    model: IDENet, samples, batch_size: int = 64, seed: int = 0, whether_from_when: bool = False, types: bool = True
+) -> dict:
+    """All metrics for one split: whether/when plus (``types``) the type metrics under a second rotation."""
+    preds = predict(model, samples, batch_size)
+    metrics = whether_when_metrics(samples, preds, whether_from_when)
+    if types:
+        metrics.update(type_metrics(preds, predict(model, samples, batch_size, rotation_seed=seed)))
+    return metrics
+
+
+def named_shares(metrics: dict, type_names: list[str]) -> dict[str, float | None]:
+    """Type shares keyed by name, in the canonical order Noticing, Yielding, Caution."""
+    shares = dict(zip(type_names, metrics["type_shares"], strict=True))
+    return {name: shares.get(name) for name in sorted(shares, key=_canonical)}
+
+
+def _canonical(name: str) -> int:
+    return TYPE_NAMES.index(name) if name in TYPE_NAMES else len(TYPE_NAMES)

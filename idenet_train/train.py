@@ -1,0 +1,273 @@
+"""Multi-task training of IDE-Net: AdamW, linear warm-up then cosine decay, gradient clip, seeded.
+
+Every batch is rotated by a fresh random angle per pair (orientation invariance) and, for the
+rotation-invariance loss, by a second one; the preprocessing scales are fitted on the training split
+and stored in the model config. The run directory holds ``metrics.jsonl`` (one line per epoch),
+``best.pt`` (best validation whether acc + when IoU@0.6 acc, type names set) and ``last.pt`` (for
+``resume``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from idenet_train.batching import bucketed_batches, lengths_of, make_batch
+from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from idenet_train.evaluate import evaluate, name_types, predict
+from idenet_train.losses import LossWeights, total_loss
+from idenet_train.model import PRESETS, IDENet, ModelConfig
+
+
+#: The small preset's loss weights. With the paper's uncertainty weight (0.007, 33x below the prior's)
+#: the uniform type output is a stationary point that 250 epochs escape but a few CPU epochs do not;
+#: with uncertainty = prior the two terms are exactly minus the mutual information between step and type.
+#: The rotation weight then has to exceed the gain of a confident but orientation-dependent type.
+SMALL_WEIGHTS = LossWeights(uncertainty=0.233, rotation=1.0)
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation and data handling; the architecture is ``model``."""
+
+    model: ModelConfig = field(default_factory=lambda: replace(PRESETS["small"]))
+    weights: LossWeights = field(default_factory=lambda: replace(SMALL_WEIGHTS))
+    epochs: int = 5
+    batch_size: int = 64
+    lr: float = 3e-3
+    warmup_ratio: float = 0.03
+    weight_decay: float = 1e-4
+    clip: float = 10.0
+    seed: int = 0
+    max_len: int | None = 100  # training crop in steps (containing the labelled window); None = whole pairs
+    random_rotation: bool = True  # orientation invariance (off only for the ablation)
+    threads: int = 1  # intra-op threads: on the shared 2-core box, 2 threads ran 10x slower under contention
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        d = dict(d)
+        return cls(model=ModelConfig(**d.pop("model")), weights=LossWeights(**d.pop("weights")), **d)
+
+
+TRAIN_PRESETS: dict[str, Callable[[], TrainConfig]] = {
+    "small": TrainConfig,
+    # The paper's hyper-parameter appendix (meant for a GPU; runs on CPU, slowly).
+    "paper": lambda: TrainConfig(
+        model=replace(PRESETS["paper"]),
+        weights=LossWeights(),
+        epochs=250,
+        lr=3e-6,
+        warmup_ratio=0.01,
+        weight_decay=1e-7,
+        max_len=None,
+    ),
+}
+
+
+def preset(name: str) -> TrainConfig:
+    if name not in TRAIN_PRESETS:
+        raise ValueError(f"unknown config {name!r}; choose one of {', '.join(TRAIN_PRESETS)}")
+    return TRAIN_PRESETS[name]()
+
+
+def fit_normalization(samples, cfg: ModelConfig) -> ModelConfig:
+    """Scales of the preprocessing fitted on ``samples`` (whole training pairs), as the paper's appendix.
+
+    pos_scale = sqrt(E[(x^2 + y^2) / 2]) after coordinate invariance (the variance of either coordinate
+    after a uniform random rotation); vel_scale likewise for velocities. For the zscore ablation the
+    per-axis mean and std of the positions are stored instead.
+    """
+    lengths = lengths_of(samples)
+    pos = samples.features[:, :, 0:2].astype(np.float64)  # [S,2,2]
+    if cfg.coordinate_invariance:
+        origin = samples.features[samples.offsets[:-1], :, 0:2].mean(axis=1)  # [N,2]
+        pos = pos - np.repeat(origin, lengths, axis=0)[:, None, :]
+    vel = samples.features[:, :, 2:4].astype(np.float64)
+    flat = pos.reshape(-1, 2)
+    return replace(
+        cfg,
+        pos_scale=float(np.sqrt((flat**2).sum(axis=1).mean() / 2)),
+        vel_scale=float(np.sqrt((vel.reshape(-1, 2) ** 2).sum(axis=1).mean() / 2)),
+        pos_mean=flat.mean(axis=0).tolist(),
+        pos_std=flat.std(axis=0).tolist(),
+    )
+
+
+def lr_factor(step: int, total: int, warmup_ratio: float) -> float:
+    """Linear warm-up over the first ``warmup_ratio`` of the steps, then cosine decay to zero."""
+    warmup = max(1, round(total * warmup_ratio))
+    if step < warmup:
+        return (step + 1) / warmup
+    return 0.5 * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup)))
+
+
+def validation_score(metrics: dict) -> float:
+    """whether acc + when IoU@0.6 acc (a missing metric counts 0), the model-selection criterion."""
+    return (metrics.get("whether_acc") or 0.0) + (metrics.get("when_iou_acc") or 0.0)
+
+
+def train_step(model: IDENet, batch, cfg: TrainConfig, rng: np.random.Generator) -> tuple[torch.Tensor, dict]:
+    """Losses of one batch under two random rotations (the second only feeds the rotation loss)."""
+    B = len(batch.index)
+    angle = angle2 = None
+    if cfg.random_rotation:
+        angle = torch.from_numpy(rng.uniform(0, 2 * np.pi, B).astype(np.float32))
+        angle2 = torch.from_numpy(rng.uniform(0, 2 * np.pi, B).astype(np.float32))
+    out = model(batch.raw, batch.mask, angle) if cfg.weights.traj else model.tag(batch.raw, batch.mask, angle)
+    rotated = model.tag(batch.raw, batch.mask, angle2) if cfg.weights.rotation and cfg.random_rotation else None
+    return total_loss(out, rotated, batch.loss_inputs(), cfg.weights)
+
+
+@dataclass
+class TrainResult:
+    best: Checkpoint
+    best_epoch: int
+    history: list[dict]
+    seconds: float
+
+
+def train(
+    train_set,
+    val_set,
+    cfg: TrainConfig,
+    out_dir: str | Path,
+    resume: bool = False,
+    data_info: dict | None = None,
+    progress: bool = True,
+    init: IDENet | None = None,
+    whether_from_when: bool = False,
+    full_eval: bool = True,
+) -> TrainResult:
+    """Train on ``train_set``, select on ``val_set``; ``init`` starts from given weights (fine-tuning).
+
+    ``whether_from_when`` judges the pair decision by the when head (when-only ablation); without
+    ``full_eval`` validation skips the type metrics and the types are not named (experiment grids).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    if init is not None:
+        model = IDENet(init.cfg)
+        model.load_state_dict(init.state_dict())
+    else:
+        model = IDENet(fit_normalization(train_set, cfg.model))
+    cfg = replace(cfg, model=model.cfg)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    lengths = lengths_of(train_set)
+    steps_per_epoch = math.ceil(len(lengths) / cfg.batch_size)
+    total = steps_per_epoch * cfg.epochs
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, total, cfg.warmup_ratio))
+    history: list[dict] = []
+    start_epoch, best_score, best_epoch, elapsed = 0, -1.0, 0, 0.0
+    log_path = out_dir / "metrics.jsonl"
+    if resume and (out_dir / "last.pt").is_file():
+        last = load_checkpoint(out_dir / "last.pt")
+        model.load_state_dict(last.model.state_dict())
+        state = last.state
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        rng.bit_generator.state = state["numpy_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        start_epoch, best_score, best_epoch = state["epoch"], state["best_score"], state["best_epoch"]
+        elapsed, history = state["seconds"], state["history"]
+    elif log_path.exists():
+        log_path.unlink()
+    data = data_info or {}
+    t0 = time.perf_counter() - elapsed
+    for epoch in range(start_epoch, cfg.epochs):
+        model.train()
+        sums: dict[str, float] = {}
+        batches = bucketed_batches(lengths, cfg.batch_size, rng)
+        with _Progress(progress, f"epoch {epoch + 1}/{cfg.epochs}", len(batches)) as bar:
+            for n, index in enumerate(batches, 1):
+                batch = make_batch(train_set, index, cfg.max_len, rng)
+                loss, terms = train_step(model, batch, cfg, rng)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+                optimizer.step()
+                scheduler.step()
+                for name, value in {"loss": float(loss.detach()), **terms}.items():
+                    sums[name] = sums.get(name, 0.0) + value
+                bar.advance(" ".join(f"{k} {v / n:.3f}" for k, v in sums.items()))
+        val = evaluate(model, val_set, seed=cfg.seed, whether_from_when=whether_from_when, types=full_eval)
+        record = {
+            "epoch": epoch + 1,
+            "seconds": round(time.perf_counter() - t0, 1),
+            "lr": scheduler.get_last_lr()[0],
+            "train": {k: v / len(batches) for k, v in sums.items()},
+            "val": val,
+        }
+        history.append(record)
+        with log_path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+        if validation_score(val) > best_score:
+            best_score, best_epoch = validation_score(val), epoch + 1
+            save_checkpoint(out_dir / "best.pt", _checkpoint(model, cfg, data, {"val": val, "epoch": epoch + 1}))
+        state = {
+            "epoch": epoch + 1,
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "numpy_rng": rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "best_score": best_score,
+            "best_epoch": best_epoch,
+            "seconds": time.perf_counter() - t0,
+            "history": history,
+        }
+        save_checkpoint(out_dir / "last.pt", _checkpoint(model, cfg, data, {"val": val}, state))
+    best = load_checkpoint(out_dir / "best.pt")
+    if full_eval:
+        best.type_names, best.metrics["type_signature_train"] = name_types(train_set, predict(best.model, train_set))
+    best.metrics["best_epoch"] = best_epoch
+    best.metrics["train_seconds"] = round(time.perf_counter() - t0, 1)
+    save_checkpoint(out_dir / "best.pt", best)
+    return TrainResult(best, best_epoch, history, time.perf_counter() - t0)
+
+
+def _checkpoint(model: IDENet, cfg: TrainConfig, data: dict, metrics: dict, state: dict | None = None) -> Checkpoint:
+    names = [f"type_{c}" for c in range(model.cfg.n_types)]  # named from the signature after training
+    return Checkpoint(model, names, train_config=cfg.to_dict(), data=data, metrics=metrics, state=state or {})
+
+
+class _Progress:
+    """A rich progress bar with the running mean losses, or nothing (tests, experiments)."""
+
+    def __init__(self, enabled: bool, title: str, total: int) -> None:
+        self.enabled, self.title, self.total = enabled, title, total
+
+    def __enter__(self) -> _Progress:
+        if self.enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[losses]}"),
+                transient=False,
+            )
+            self.bar.__enter__()
+            self.task = self.bar.add_task(self.title, total=self.total, losses="")
+        return self
+
+    def advance(self, losses: str) -> None:
+        if self.enabled:
+            self.bar.update(self.task, advance=1, losses=losses)
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self.bar.__exit__(*exc)

@@ -1,0 +1,133 @@
+"""Evaluation metrics on hand-made predictions, type naming by signature, and the commands' errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import _register, app
+from idenet_train.dataset import save_samples
+from idenet_train.evaluate import (
+    Predictions,
+    iou,
+    longest_run,
+    name_types,
+    type_metrics,
+    whether_when_metrics,
+)
+from tests.synthetic_samples import make_samples
+
+
+def test_longest_run_picks_the_longest_block_above_threshold():
+    assert longest_run(np.array([1, 1, 0, 1, 1, 1, 0], bool)) == (3, 5)
+    assert longest_run(np.zeros(4, bool)) == (-1, -1)
+
+
+def test_iou_of_inclusive_windows():
+    assert iou((0, 9), (5, 14)) == pytest.approx(5 / 15)
+    assert iou((2, 3), (2, 3)) == 1.0
+    assert iou((-1, -1), (2, 3)) == 0.0
+
+
+def _preds(p_whether, p_when_rows, p_what_rows):
+    lengths = [len(r) for r in p_when_rows]
+    return Predictions(np.array(p_whether, np.float32), np.concatenate(p_when_rows).astype(np.float32),
+                       np.concatenate(p_what_rows).astype(np.float32),
+                       np.concatenate([[0], np.cumsum(lengths)]))
+
+
+def test_whether_and_when_accuracy_on_a_hand_made_case():
+    samples = make_samples(3, seed=0, min_len=10, max_len=10)
+    samples.whether[:] = [1, 0, -100]
+    samples.when_start[:] = [2, -1, -1]
+    samples.when_end[:] = [6, -1, -1]
+    what = [np.full((10, 3), 1 / 3)] * 3
+    when = [np.r_[np.zeros(2), np.ones(4), np.zeros(4)],  # window 2..5: IoU 4/5 = 0.8 > 0.6
+            np.zeros(10), np.ones(10)]
+    m = whether_when_metrics(samples, _preds([0.9, 0.7, 0.1], when, what))
+    assert m["whether_acc"] == 0.5  # the not-sure pair is not counted
+    assert m["when_iou_acc"] == 1.0
+    assert m["when_mean_iou"] == pytest.approx(0.8)
+    m = whether_when_metrics(samples, _preds([0.9, 0.7, 0.1], when, what), whether_from_when=True)
+    assert m["whether_acc"] == 1.0  # pair 1 has no predicted window
+
+
+def test_type_metrics_count_only_window_steps():
+    when = [np.r_[np.ones(2), np.zeros(2)]]
+    what = [np.array([[0.95, 0.03, 0.02], [0.2, 0.7, 0.1], [0, 0, 1], [0, 0, 1]])]
+    preds = _preds([0.9], when, what)
+    flipped = _preds([0.9], when, [what[0][:, [1, 0, 2]]])
+    m = type_metrics(preds, flipped)
+    assert m["window_steps"] == 2
+    assert m["type_shares"] == [0.5, 0.5, 0.0]
+    assert m["confident_share"] == 0.5
+    assert m["rotation_agreement"] == 0.0
+
+
+def test_types_are_named_by_distance_and_relative_speed():
+    samples = make_samples(3, seed=0, min_len=6, max_len=6)
+    f = samples.features
+    f[:] = 0
+    # steps 0-5: pair 0 close and fast, pair 1 far and slow, pair 2 far and fast
+    for i, (dist, speed) in enumerate([(2.0, 5.0), (30.0, 0.5), (30.0, 8.0)]):
+        f[6 * i : 6 * i + 6, 1, 0] = dist
+        f[6 * i : 6 * i + 6, 1, 2] = speed
+    when = [np.ones(6)] * 3
+    what = [np.tile(np.eye(3)[c], (6, 1)) for c in (2, 0, 1)]  # pair 0 -> type 2, pair 1 -> 0, pair 2 -> 1
+    names, signature = name_types(samples, _preds([1, 1, 1], when, what))
+    assert names == ["Caution", "Noticing", "Yielding"]
+    assert signature["Yielding"]["mean_distance_m"] == pytest.approx(2.0)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    root = tmp_path_factory.mktemp("labels")
+    for scenario, seed in (("DR_USA_Roundabout_FT", 0), ("DR_USA_Intersection_MA", 10)):
+        for k, recording in enumerate(("vehicle_tracks_000", "vehicle_tracks_001", "vehicle_tracks_002")):
+            n = 16 if recording.endswith("2") else 8
+            save_samples(make_samples(n, seed=seed + k, min_len=12, max_len=24, scenario=scenario,
+                                      recording=recording), root / scenario / f"{recording}.npz")
+    return root
+
+
+def _cli(*args):
+    _register()
+    return CliRunner().invoke(app, list(args))
+
+
+def test_train_then_evaluate_commands_write_checkpoint_and_json(cache, tmp_path):
+    out = tmp_path / "run"
+    result = _cli("train", "--data", str(cache), "--scenario", "FT", "--out", str(out), "--epochs", "1")
+    assert result.exit_code == 0, result.output
+    result = _cli("evaluate", str(out / "best.pt"), "--data", str(cache), "--json", str(tmp_path / "m.json"))
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((tmp_path / "m.json").read_text())
+    assert set(metrics["test"]["type_shares_named"]) == {"Noticing", "Yielding", "Caution"}
+    assert 0.0 <= metrics["test"]["whether_acc"] <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["train", "--data", "nowhere", "--out", "x"], "no such label cache"),
+        (["train", "--data", "{cache}", "--scenario", "XX", "--out", "x"], "scenario 'XX' is not in"),
+        (["train", "--data", "{cache}", "--config", "huge", "--out", "x"], "unknown config"),
+        (["evaluate", "missing.pt", "--data", "{cache}"], "no such checkpoint"),
+        (["evaluate", "missing.pt", "--split", "dev"], "--split must be"),
+    ],
+)
+def test_user_mistakes_give_one_line_errors(cache, args, message):
+    result = _cli(*[a.format(cache=cache) for a in args])
+    assert result.exit_code == 2
+    assert message in result.output
+    assert "Traceback" not in result.output
+
+
+def test_a_dataset_root_is_refused_with_what_to_run(tmp_path):
+    (tmp_path / "recorded_trackfiles").mkdir()
+    result = _cli("train", "--data", str(tmp_path), "--out", "x")
+    assert result.exit_code == 2
+    assert "run `idenet label" in result.output

@@ -1,0 +1,127 @@
+"""Training on a tiny synthetic set: the loss falls, runs are reproducible, checkpoints round-trip, resume."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from idenet_train.batching import bucketed_batches, crop_start, make_batch
+from idenet_train.checkpoint import load_checkpoint
+from idenet_train.model import ModelConfig
+from idenet_train.train import TrainConfig, fit_normalization, lr_factor, preset, train
+from tests.synthetic_samples import make_samples
+
+TINY = TrainConfig(model=ModelConfig(hidden=16, heads=2, blocks=1), epochs=2, batch_size=8, lr=5e-3, max_len=30)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return make_samples(24, seed=0), make_samples(8, seed=1, recording="vehicle_tracks_001")
+
+
+@pytest.fixture(scope="module")
+def two_epochs(data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    return out, train(*data, TINY, out, progress=False)
+
+
+def test_two_epochs_lower_the_training_loss(two_epochs):
+    _, result = two_epochs
+    first, second = (h["train"]["loss"] for h in result.history)
+    assert second < first
+
+
+def test_run_folder_has_log_best_and_last_checkpoints(two_epochs):
+    out, result = two_epochs
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == 2
+    assert (out / "last.pt").is_file()
+    assert sorted(result.best.type_names) == ["Caution", "Noticing", "Yielding"]
+
+
+def test_checkpoint_round_trip_gives_identical_outputs(two_epochs, data):
+    out, result = two_epochs
+    loaded = load_checkpoint(out / "best.pt")
+    assert loaded.type_names == result.best.type_names
+    assert loaded.config == result.best.config
+    batch = make_batch(data[1], np.arange(4))
+    a, b = result.best.model.tag(batch.raw, batch.mask), loaded.model.tag(batch.raw, batch.mask)
+    assert torch.equal(a["p_what"], b["p_what"])
+    assert loaded.train_config["epochs"] == 2
+
+
+def test_same_seed_gives_the_same_weights(data, tmp_path, two_epochs):
+    _, first = two_epochs
+    again = train(*data, TINY, tmp_path, progress=False)
+    for (name, p), q in zip(first.best.model.state_dict().items(), again.best.model.state_dict().values(),
+                            strict=True):
+        assert torch.equal(p, q), name
+
+
+def test_resume_after_an_interruption_reaches_the_same_weights(data, tmp_path, two_epochs, monkeypatch):
+    import idenet_train.train as train_module
+
+    real_evaluate, calls = train_module.evaluate, []
+
+    def interrupt_in_epoch_two(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "evaluate", interrupt_in_epoch_two)
+    with pytest.raises(KeyboardInterrupt):
+        train(*data, TINY, tmp_path, progress=False)
+    monkeypatch.setattr(train_module, "evaluate", real_evaluate)
+    resumed = train(*data, TINY, tmp_path, resume=True, progress=False)
+    assert [h["epoch"] for h in resumed.history] == [1, 2]
+    full = load_checkpoint(two_epochs[0] / "last.pt").model.state_dict()
+    after = load_checkpoint(tmp_path / "last.pt").model.state_dict()
+    assert all(torch.equal(full[k], after[k]) for k in full)
+
+
+def test_scales_are_fitted_after_coordinate_invariance(data):
+    cfg = fit_normalization(data[0], ModelConfig())
+    pos = data[0].features[:, :, :2]
+    assert cfg.pos_scale < np.sqrt((pos.reshape(-1, 2) ** 2).sum(1).mean() / 2) / 10  # far smaller than raw
+    vel = data[0].features[:, :, 2:4].reshape(-1, 2)
+    assert cfg.vel_scale == pytest.approx(np.sqrt((vel**2).sum(1).mean() / 2), rel=1e-5)
+
+
+def test_crop_keeps_the_labelled_window_inside():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        s = crop_start(200, 50, 120, 140, rng)
+        assert s <= 120 and s + 50 > 140
+    assert crop_start(30, 50, 5, 9, rng) == 0
+
+
+def test_cropped_batch_shifts_the_window(data):
+    batch = make_batch(data[0], np.array([0, 2]), max_len=10, rng=np.random.default_rng(0))
+    assert batch.raw.shape[1] == 10
+    for b, i in enumerate([0, 2]):
+        assert batch.when_start[b].item() == data[0].when_start[i] - batch.start[b]
+
+
+def test_bucketed_batches_cover_every_sample_once():
+    lengths = np.random.default_rng(0).integers(5, 100, 100)
+    batches = bucketed_batches(lengths, 8, np.random.default_rng(1))
+    assert sorted(np.concatenate(batches).tolist()) == list(range(100))
+
+
+def test_learning_rate_warms_up_then_decays_to_zero():
+    assert lr_factor(0, 100, 0.1) == pytest.approx(0.1)
+    assert lr_factor(9, 100, 0.1) == pytest.approx(1.0)
+    assert lr_factor(99, 100, 0.1) < 0.01
+
+
+def test_paper_preset_matches_the_appendix():
+    cfg = preset("paper")
+    assert (cfg.model.hidden, cfg.model.heads, cfg.model.blocks, cfg.lr, cfg.epochs) == (384, 16, 2, 3e-6, 250)
+    assert (cfg.weight_decay, cfg.model.dropout, cfg.warmup_ratio, cfg.clip) == (1e-7, 0.01, 0.01, 10.0)
+
+
+def test_unknown_preset_is_rejected():
+    with pytest.raises(ValueError, match="unknown config"):
+        preset("huge")
