@@ -1,0 +1,48 @@
+"""``idenet experiments``: the paper's comparison and ablation tables under a stated CPU budget."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+DEFAULT_CACHE = Path("cache/labels")
+DEFAULT_OUT = Path("docs/RESULTS.md")
+DEFAULT_WORK = Path("runs/experiments")
+
+
+def experiments(
+    data: Annotated[Path, typer.Option("--data", help="Label cache written by `idenet label`.")] = DEFAULT_CACHE,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Markdown report (raw numbers beside it as .json).")] = (
+        DEFAULT_OUT),
+    epochs: Annotated[int, typer.Option("--epochs", min=1, help="Epochs per run.")] = 3,
+    max_train: Annotated[int, typer.Option("--max-train", min=1, help="Training pairs per run (seeded "
+                                           "subsample).")] = 1000,
+    max_val: Annotated[int, typer.Option("--max-val", min=1, help="Validation pairs per run (epoch "
+                                         "selection).")] = 300,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    work: Annotated[Path, typer.Option("--work", help="Folder for the runs' checkpoints.")] = DEFAULT_WORK,
+) -> None:
+    """ST-Block x setting x scenario grid, preprocessing and multi-task ablations, type shares.
+
+    Example: idenet experiments --data cache/labels --out docs/RESULTS.md --epochs 3
+    """
+    from idenet_train.cache import DataError, resolve_cache
+    from idenet_train.experiments import Budget, run_experiments
+
+    try:
+        cache = resolve_cache(data)
+    except DataError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    command = "idenet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    results = run_experiments(cache, out, Budget(epochs, max_train, max_val, seed), command, work,
+                              log=lambda msg: typer.echo(msg, err=True))
+    typer.echo(f"{len(results['runs'])} runs in {results['wall_seconds'] / 60:.1f} min -> {out}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("experiments")(experiments)

@@ -1,0 +1,291 @@
+"""The paper's experiments under a small CPU budget, written as one Markdown report.
+
+1. ST-Block comparison: {lstm, transformer, mixed} x {Single, Transfer, Finetune} x scenarios;
+2. preprocessing ablation (zscore, no random rotation, no coordinate invariance): on FT for the three
+   settings with the mixed block, and on all scenarios for the three blocks;
+3. multi-task ablation (whether only, when only, whether+when, all) on all scenarios, with best epoch;
+4. type shares train vs test and the confident-step share of the full mixed model on all scenarios.
+
+Budget: every run trains ``epochs`` epochs on at most ``max_train`` randomly chosen training pairs
+(seeded), selects its epoch on at most ``max_val`` validation pairs, and is tested on the whole test
+split. Single = train/test on one scenario; Transfer = train on the other scenarios; Finetune = the
+Transfer model trained further on the scenario.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from idenet_train.data_root import short_name
+from idenet_train.dataset import Samples, load_samples
+from idenet_train.evaluate import evaluate, named_shares
+from idenet_train.losses import LossWeights
+from idenet_train.train import TrainConfig, preset, train
+
+VARIANTS = ("lstm", "transformer", "mixed")
+SETTINGS = ("Single", "Transfer", "Finetune")
+PAPER_SCENARIOS = ("FT", "GL", "MA", "SR", "EP")
+
+# Paper Table "ST-B comparison": (when, whether) per variant, setting, scenario.
+PAPER_ST_BLOCK = {
+    "lstm": {
+        "Single": [(0.818, 0.926), (0.914, 0.923), (0.783, 0.862), (0.500, 0.891), (0.904, 0.889)],
+        "Transfer": [(0.491, 0.798), (0.599, 0.724), (0.635, 0.793), (0.615, 0.864), (0.735, 0.865)],
+        "Finetune": [(0.837, 0.912), (0.937, 0.924), (0.815, 0.871), (0.750, 0.923), (0.923, 0.944)],
+    },
+    "transformer": {
+        "Single": [(0.740, 0.877), (0.862, 0.884), (0.727, 0.839), (0.147, 0.897), (0.333, 0.846)],
+        "Transfer": [(0.433, 0.777), (0.528, 0.718), (0.535, 0.760), (0.473, 0.884), (0.612, 0.841)],
+        "Finetune": [(0.751, 0.882), (0.883, 0.901), (0.741, 0.876), (0.559, 0.910), (0.778, 0.923)],
+    },
+    "mixed": {
+        "Single": [(0.848, 0.911), (0.918, 0.922), (0.839, 0.859), (0.706, 0.936), (0.907, 0.892)],
+        "Transfer": [(0.542, 0.812), (0.681, 0.692), (0.634, 0.802), (0.637, 0.879), (0.653, 0.833)],
+        "Finetune": [(0.878, 0.909), (0.946, 0.929), (0.853, 0.869), (0.882, 0.949), (0.930, 0.944)],
+    },
+}
+ABLATIONS = ("zscore", "no_rotation", "no_ci")
+ABLATION_TITLES = {"zscore": "Zero Norm", "no_rotation": "No Rotation", "no_ci": "No Local Scale", "ours": "Ours"}
+# Paper appendix tables: (when, whether) for zscore, no rotation, no CI, ours.
+PAPER_ABLATION_FT_MIXED = {
+    "Single": [(0.841, 0.901), (0.847, 0.885), (0.837, 0.895), (0.848, 0.911)],
+    "Transfer": [(0.242, 0.781), (0.253, 0.835), (0.546, 0.805), (0.542, 0.812)],
+    "Finetune": [(0.852, 0.901), (0.833, 0.877), (0.847, 0.892), (0.878, 0.909)],
+}
+PAPER_ABLATION_ALL = {
+    "lstm": [(0.835, 0.886), (0.851, 0.889), (0.858, 0.887), (0.878, 0.891)],
+    "transformer": [(0.800, 0.879), (0.785, 0.871), (0.799, 0.872), (0.812, 0.887)],
+    "mixed": [(0.856, 0.898), (0.865, 0.895), (0.878, 0.885), (0.882, 0.910)],
+}
+TASKS = {  # multi-task ablation: loss weights kept on (paper defaults), the rest set to zero
+    "whether only": ("whether",),
+    "when only": ("when",),
+    "whether+when": ("whether", "when"),
+}
+PAPER_TASKS = {"whether only": (0.893, None, 264), "when only": (0.181, 0.843, 279),
+               "whether+when": (0.898, 0.867, 263), "all": (0.909, 0.878, 291)}
+PAPER_TYPE_SHARES = {"train": (0.469, 0.208, 0.322), "test": (0.452, 0.229, 0.322)}
+
+
+@dataclass
+class Budget:
+    epochs: int = 3
+    max_train: int = 1000
+    max_val: int = 300
+    seed: int = 0
+
+
+def _subsample(samples: Samples, n: int, seed: int) -> Samples:
+    if len(samples) <= n:
+        return samples
+    return samples.subset(np.sort(np.random.default_rng(seed).choice(len(samples), n, replace=False)))
+
+
+def ablated(cfg: TrainConfig, ablation: str) -> TrainConfig:
+    if ablation == "zscore":
+        return replace(cfg, model=replace(cfg.model, normalization="zscore"))
+    if ablation == "no_rotation":
+        return replace(cfg, random_rotation=False)
+    if ablation == "no_ci":
+        return replace(cfg, model=replace(cfg.model, coordinate_invariance=False))
+    return cfg
+
+
+class Runner:
+    """Trains and tests one configuration at a time, with the data loaded once."""
+
+    def __init__(self, cache: Path, base: TrainConfig, budget: Budget, work: Path, log: Callable[[str], None]):
+        self.base, self.budget, self.work, self.log = base, budget, work, log
+        self.scenarios = sorted(p.name for p in cache.iterdir() if p.is_dir() and any(p.glob("*.npz")))
+        self.data = {s: {split: load_samples(cache, [s], split) for split in ("train", "val", "test")}
+                     for s in self.scenarios}
+        self.runs: list[dict] = []
+
+    def split(self, scenarios: list[str], split: str, cap: int | None) -> Samples:
+        samples = Samples.concat([self.data[s][split] for s in scenarios])
+        return samples if cap is None else _subsample(samples, cap, self.budget.seed)
+
+    def run(self, name: str, cfg: TrainConfig, train_on: list[str], test_on: list[str], init=None,
+            whether_from_when: bool = False, full: bool = False) -> dict:
+        t0 = time.perf_counter()
+        cfg = replace(cfg, epochs=self.budget.epochs, seed=self.budget.seed)
+        result = train(
+            self.split(train_on, "train", self.budget.max_train), self.split(train_on, "val", self.budget.max_val),
+            cfg, self.work / name, progress=False, init=init, whether_from_when=whether_from_when, full_eval=full,
+        )
+        model = result.best.model
+        test = evaluate(model, self.split(test_on, "test", None), whether_from_when=whether_from_when, types=full)
+        record = {"name": name, "best_epoch": result.best_epoch, "seconds": round(time.perf_counter() - t0, 1),
+                  "test": test, "model": model, "type_names": result.best.type_names}
+        if full:
+            record["train_types"] = evaluate(model, self.split(train_on, "train", self.budget.max_train))
+        self.runs.append({k: v for k, v in record.items() if k != "model"})
+        self.log(f"{name}: whether {_f(test['whether_acc'])} when {_f(test['when_iou_acc'])} "
+                 f"(epoch {result.best_epoch}, {record['seconds']:.0f} s)")
+        return record
+
+
+def run_experiments(
+    cache: Path, out: Path, budget: Budget, command: str, work: Path, log: Callable[[str], None] = print,
+    base: TrainConfig | None = None,
+) -> dict:
+    """Run everything, write the Markdown report to ``out`` (and the raw numbers beside it as JSON).
+
+    ``base`` is the configuration every run starts from (default: the ``small`` preset).
+    """
+    t0 = time.perf_counter()
+    base = base or preset("small")
+    runner = Runner(cache, base, budget, work, log)
+    S = runner.scenarios
+    grid: dict = {v: {s: {} for s in S} for v in VARIANTS}
+    for variant in VARIANTS:
+        cfg = replace(base, model=replace(base.model, variant=variant))
+        for s in S:
+            others = [o for o in S if o != s] or [s]
+            grid[variant][s]["Single"] = runner.run(f"{variant}-single-{short_name(s)}", cfg, [s], [s])["test"]
+            transfer = runner.run(f"{variant}-transfer-{short_name(s)}", cfg, others, [s])
+            grid[variant][s]["Transfer"] = transfer["test"]
+            grid[variant][s]["Finetune"] = runner.run(
+                f"{variant}-finetune-{short_name(s)}", cfg, [s], [s], init=transfer["model"])["test"]
+    ft = next((s for s in S if short_name(s) == "FT"), S[0])
+    mixed = replace(base, model=replace(base.model, variant="mixed"))
+    ablation_ft: dict = {setting: {"ours": grid["mixed"][ft][setting]} for setting in SETTINGS}
+    others = [o for o in S if o != ft] or [ft]
+    for ab in ABLATIONS:
+        cfg = ablated(mixed, ab)
+        ablation_ft["Single"][ab] = runner.run(f"ft-single-{ab}", cfg, [ft], [ft])["test"]
+        transfer = runner.run(f"ft-transfer-{ab}", cfg, others, [ft])
+        ablation_ft["Transfer"][ab] = transfer["test"]
+        ablation_ft["Finetune"][ab] = runner.run(f"ft-finetune-{ab}", cfg, [ft], [ft], init=transfer["model"])["test"]
+    ablation_all: dict = {v: {} for v in VARIANTS}
+    full_run = None
+    for variant in VARIANTS:
+        cfg = replace(base, model=replace(base.model, variant=variant))
+        for ab in (*ABLATIONS, "ours"):
+            record = runner.run(f"all-{variant}-{ab}", ablated(cfg, ab), S, S, full=(variant, ab) == ("mixed", "ours"))
+            ablation_all[variant][ab] = record["test"]
+            if (variant, ab) == ("mixed", "ours"):
+                full_run = record
+    tasks: dict = {"all": {**full_run["test"], "best_epoch": full_run["best_epoch"]}}
+    for task, kept in TASKS.items():
+        weights = LossWeights(**{k: (v if k in kept else 0.0) for k, v in LossWeights().to_dict().items()})
+        record = runner.run(f"all-tasks-{task.replace(' ', '_').replace('+', '_')}", replace(mixed, weights=weights),
+                            S, S, whether_from_when=task == "when only")
+        tasks[task] = {**record["test"], "best_epoch": record["best_epoch"]}
+    types = {
+        "names": full_run["type_names"],
+        "train": named_shares(full_run["train_types"], full_run["type_names"]),
+        "test": named_shares(full_run["test"], full_run["type_names"]),
+        "confident_share": full_run["test"]["confident_share"],
+        "rotation_agreement": full_run["test"]["rotation_agreement"],
+    }
+    results = {"command": command, "budget": asdict(budget), "base_config": base.to_dict(),
+               "scenarios": S, "wall_seconds": round(time.perf_counter() - t0, 1), "grid": grid,
+               "ablation_ft": ablation_ft, "ablation_all": ablation_all, "tasks": tasks, "types": types,
+               "runs": runner.runs,
+               "counts": {s: {k: len(v) for k, v in runner.data[s].items()} for s in S}}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(render(results))
+    out.with_suffix(".json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+    return results
+
+
+def _f(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def _pair(m: dict) -> str:
+    return f"{_f(m.get('when_iou_acc'))} / {_f(m.get('whether_acc'))}"
+
+
+def _paper_pair(p: tuple[float | None, float | None] | None) -> str:
+    return "n/a" if p is None else f"{_f(p[0])} / {_f(p[1])}"
+
+
+def render(r: dict) -> str:
+    """The report: header with command/budget/wall time, then the four tables with the paper's numbers."""
+    S = r["scenarios"]
+    b = r["budget"]
+    m = r["base_config"]["model"]
+    lines = [
+        "# IDE-Net experiments: our reproduction beside the paper",
+        "",
+        f"Command: `{r['command']}`",
+        "",
+        f"Budget: every run trains {b['epochs']} epochs on at most {b['max_train']} randomly chosen training pairs "
+        f"(seed {b['seed']}), keeps its best epoch by validation (whether acc + when IoU@0.6 acc) on at most "
+        f"{b['max_val']} validation pairs, and is tested on the whole test split. Model: the `small` preset "
+        f"(hidden {m['hidden']}, {m['heads']} heads, {m['blocks']} ST-Block), lr {r['base_config']['lr']}, "
+        f"batch {r['base_config']['batch_size']}, training crops of {r['base_config']['max_len']} steps; 2 CPU cores. "
+        f"The paper trains 250 epochs on all pairs with hidden 384 and 2 blocks. {len(r['runs'])} runs, wall time "
+        f"{r['wall_seconds'] / 60:.1f} min.",
+        "",
+        "Split by recording (index % 10: 0 test, 1 validation, else train). Pairs per split: "
+        + "; ".join(f"{short_name(s)} {c['train']}/{c['val']}/{c['test']}" for s, c in r["counts"].items())
+        + " (train/val/test).",
+        "",
+        "Cells are **when IoU@0.6 acc / whether acc** (predicted window = longest run of steps with "
+        "p_when > 0.5; whether = p_whether > 0.5, on labelled pairs). Paper values beside ours.",
+        "",
+        "## 1. ST-Block comparison",
+        "",
+        "| Block | Setting | " + " | ".join(f"{short_name(s)} ours | {short_name(s)} paper" for s in S) + " |",
+        "|---|---|" + "---|---|" * len(S),
+    ]
+    for v in VARIANTS:
+        for setting in SETTINGS:
+            cells = []
+            for s in S:
+                k = PAPER_SCENARIOS.index(short_name(s)) if short_name(s) in PAPER_SCENARIOS else None
+                paper = PAPER_ST_BLOCK[v][setting][k] if k is not None else None
+                cells += [_pair(r["grid"][v][s][setting]), _paper_pair(paper)]
+            lines.append(f"| {v} | {setting} | " + " | ".join(cells) + " |")
+    cols = (*ABLATIONS, "ours")
+    lines += [
+        "",
+        "## 2. Preprocessing ablation",
+        "",
+        "On FT, mixed block (ours / paper):",
+        "",
+        "| Setting | " + " | ".join(ABLATION_TITLES[c] for c in cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
+    for setting in SETTINGS:
+        row = r["ablation_ft"][setting]
+        cells = [f"{_pair(row[c])} ({_paper_pair(PAPER_ABLATION_FT_MIXED[setting][i])})" for i, c in enumerate(cols)]
+        lines.append(f"| {setting} | " + " | ".join(cells) + " |")
+    lines += ["", "On all scenarios (ours / paper):", "",
+              "| Block | " + " | ".join(ABLATION_TITLES[c] for c in cols) + " |", "|---|" + "---|" * len(cols)]
+    for v in VARIANTS:
+        row = r["ablation_all"][v]
+        cells = [f"{_pair(row[c])} ({_paper_pair(PAPER_ABLATION_ALL[v][i])})" for i, c in enumerate(cols)]
+        lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    lines += ["", "## 3. Multi-task ablation (all scenarios, mixed)", "",
+              "With *when* only, a pair counts as interacting when its predicted window exists (as in the paper).",
+              "", "| Tasks | Whether acc | When acc | Best epoch | Paper whether / when / best epoch |",
+              "|---|---|---|---|---|"]
+    for task in (*TASKS, "all"):
+        t, p = r["tasks"][task], PAPER_TASKS[task]
+        when = "-" if task == "whether only" else _f(t["when_iou_acc"])
+        lines.append(f"| {task} | {_f(t['whether_acc'])} | {when} | {t['best_epoch']} of {b['epochs']} | "
+                     f"{_f(p[0])} / {_f(p[1])} / {p[2]} of 250 |")
+    ty = r["types"]
+    names = list(ty["train"])
+    lines += ["", "## 4. Types: shares over predicted-window steps and confidence (all scenarios, mixed)", "",
+              "Types are named by their signature on the training pairs (Yielding: smallest mean distance; Caution: "
+              "smallest mean relative speed of the rest; Noticing: the remaining one).", "",
+              "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    lines.append("| Train | " + " | ".join(_f(ty["train"][n]) for n in names) + " |")
+    lines.append("| Test | " + " | ".join(_f(ty["test"][n]) for n in names) + " |")
+    paper = dict(zip(("Noticing", "Yielding", "Caution"), zip(*PAPER_TYPE_SHARES.values(), strict=True), strict=True))
+    lines.append("| Paper train / test | " + " | ".join(
+        f"{paper[n][0]:.3f} / {paper[n][1]:.3f}" if n in paper else "n/a" for n in names) + " |")
+    lines += ["", f"Window steps with top type probability > 0.9: {_f(ty['confident_share'])} (paper: > 0.995). "
+              f"Per-step type agreement under two random rotations: {_f(ty['rotation_agreement'])}.", ""]
+    return "\n".join(lines)
