@@ -5,9 +5,9 @@ Optional extra ``idenet[ray]``; nothing in the core SDK imports this module. It 
 :mod:`idenet_infer.dataset_tagging` on the driver, so Ray mode writes exactly what folder mode writes.
 
 Recordings go to a pool of actors, each holding one 1-thread :class:`~idenet_infer.tagger.Tagger`
-(the model is loaded once per actor, not once per recording) and reserving one CPU, so Ray places
-as many actors as asked for across the cluster's nodes. Rows come back to the driver (a recording's
-events are a few hundred KB), so workers need read access to the track files but none to the output.
+(the model is loaded once per actor, not once per recording) and reserving one CPU, so Ray spreads
+``workers`` actors (at most one per CPU of the cluster) over its nodes. Rows come back to the driver
+(a recording's events are a few hundred KB), so workers read the track files but never the output.
 Every worker node needs ``idenet`` installed (it brings the shipped model) and the track files at the
 same path as on the driver (shared storage); a custom ``model`` path must be readable there too.
 """
@@ -64,7 +64,9 @@ def tag_recordings(
     started = connect(address, workers)
     try:
         model_arg = str(Path(model).resolve()) if model is not None else None
-        actors = [TaggerActor.remote(model_arg) for _ in range(min(workers, len(recordings)))]
+        # actors beyond the cluster's CPUs would never start, and the recordings given to them never finish
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        actors = [TaggerActor.remote(model_arg) for _ in range(max(1, min(workers, cpus, len(recordings))))]
         by_path = {str(rec.path): rec for rec in recordings}
         pool = ActorPool(actors)
         for path, outcome in pool.map_unordered(lambda actor, p: actor.tag.remote(p, min_overlap_s), list(by_path)):

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from idenet_infer.dataset_tagging import tag_dataset
+from tests.dataset_helpers import write_dataset
 
 SCENARIO = "DR_USA_Roundabout_FT"
 MODES = [(1, None), (2, None), (2, "local")]
@@ -62,3 +63,24 @@ def cpu_seconds() -> float:
     """User + system CPU time of this process and its finished children (the pool's workers)."""
     own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.mark.parametrize(("workers", "ray_address"), MODES, ids=["1-worker", "2-workers", "ray-local-2"])
+def test_bench_fixed_cost_per_run(benchmark, tmp_path: Path, workers: int, ray_address):
+    """Start-up and shut-down of each executor: 5 tiny recordings (75 pairs, about 0.1 s of tagging)."""
+    if benchmark.disabled:
+        pytest.skip("runs only with --benchmark-enable")
+    if ray_address is not None:
+        pytest.importorskip("ray", reason="Ray mode needs the ray extra: pip install 'idenet[ray]'")
+    write_dataset(tmp_path / "data")
+    model = os.environ.get("IDENET_BENCH_MODEL")
+    runs = iter(range(100))
+
+    def fresh_output() -> tuple[tuple, dict]:
+        return (tmp_path / "data", tmp_path / f"run{next(runs)}" / "events.csv"), {}
+
+    def run(root: Path, out: Path):
+        return tag_dataset(root, out, workers=workers, model=model, ray_address=ray_address)
+
+    report = benchmark.pedantic(run, setup=fresh_output, rounds=3, iterations=1)
+    assert report.ok and report.rows == 75
