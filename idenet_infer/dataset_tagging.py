@@ -34,6 +34,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 
 from idenet_infer.results import EVENT_COLUMNS
 from idenet_infer.tagger import Tagger
@@ -168,6 +169,8 @@ def tag_dataset(
     if workers < 1:
         raise DatasetError(f"workers must be at least 1, got {workers}")
     _check_output(out)
+    if ray_address is not None:
+        _ray_backend()  # a missing extra is an error before any work, like a missing pyarrow
     parts = out.with_name(out.name + ".parts")
     recordings = discover_recordings(root, exclude=(out, parts))
     if not recordings:
@@ -215,16 +218,21 @@ def _run(
     if not todo:
         return iter(())
     if ray_address is not None:
-        try:
-            from idenet_infer import ray as ray_backend
-        except ImportError:
-            raise DatasetError("tagging on Ray needs ray: pip install 'idenet[ray]'") from None
-        return ray_backend.tag_recordings(
+        return _ray_backend().tag_recordings(
             todo, model=model, min_overlap_s=min_overlap_s, workers=workers, address=ray_address
         )
     if workers == 1:
         return ((rec, tag_recording(tagger, rec.path, min_overlap_s)) for rec in todo)
     return _run_pool(todo, model, min_overlap_s, workers)
+
+
+def _ray_backend() -> ModuleType:
+    """:mod:`idenet_infer.ray`, imported only here so that the SDK never needs ray."""
+    try:
+        from idenet_infer import ray as backend
+    except ImportError:
+        raise DatasetError("tagging on Ray needs ray: pip install 'idenet[ray]'") from None
+    return backend
 
 
 # One Tagger per worker process, made once by the pool's initializer.

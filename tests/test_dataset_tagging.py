@@ -169,3 +169,18 @@ def test_parquet_without_pyarrow_is_refused_before_tagging(model, dataset, tmp_p
 def test_an_empty_folder_is_an_error(model, tmp_path):
     with pytest.raises(DatasetError, match="no track files"):
         tag_dataset(tmp_path, tmp_path / "events.csv", model=model)
+
+
+def test_ray_mode_without_ray_is_refused_before_tagging(model, dataset, tmp_path, monkeypatch):
+    root, _ = dataset
+    monkeypatch.setitem(sys.modules, "ray", None)
+    monkeypatch.delitem(sys.modules, "idenet_infer.ray", raising=False)
+    with pytest.raises(DatasetError, match=r"pip install 'idenet\[ray\]'"):
+        tag_dataset(root, tmp_path / "events.csv", model=model, ray_address="local")
+    assert not (tmp_path / "events.csv.parts").exists()
+
+
+def test_the_core_sdk_never_imports_ray_or_pyarrow():
+    code = "import sys, idenet_infer.dataset_tagging; print('ray' in sys.modules, 'pyarrow' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    assert result.stdout.split() == ["False", "False"]
