@@ -104,7 +104,8 @@ def discover_recordings(root: str | os.PathLike, exclude: Iterable[Path] = ()) -
 
     ``root`` is the dataset root in the official layout (``recorded_trackfiles/<scenario>/...``), any
     folder of ``.csv``/``.csv.gz`` track files (searched recursively; the scenario is the file's folder),
-    or a single file. ``pedestrian_tracks_*`` files are left out: they hold no vehicles, so no pairs.
+    or a single file. ``pedestrian_tracks_*`` files are left out (they hold no vehicles, so no pairs), and
+    so are hidden folders.
     Paths under ``exclude`` (the output and its parts, which may sit inside ``root``) are left out.
     """
     root = Path(root)
@@ -118,10 +119,12 @@ def discover_recordings(root: str | os.PathLike, exclude: Iterable[Path] = ()) -
     for path in sorted(base.rglob("*")):
         if not path.is_file() or not path.name.endswith(TRACK_SUFFIXES) or path.name.startswith("pedestrian_tracks"):
             continue
+        folder = path.parent.relative_to(base).as_posix()
+        if any(part.startswith(".") for part in Path(folder).parts):
+            continue  # hidden folders, like the official dataset's .TestScenarioForScripts sample
         resolved = path.resolve()
         if any(resolved == s or s in resolved.parents for s in skip):
             continue
-        folder = path.parent.relative_to(base).as_posix()
         rec = Recording(base.resolve().name if folder == "." else folder, _stem(path), path)
         if rec.key in found:
             raise DatasetError(f"{found[rec.key].path} and {path} are the same recording; keep one of them")

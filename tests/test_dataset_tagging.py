@@ -150,8 +150,11 @@ def test_any_folder_of_track_files_is_a_dataset_and_the_output_inside_it_is_not_
     assert [r["recording"] for r in read_events(out)] == ["evening", "morning"]
 
 
-def test_discovery_follows_the_official_layout(dataset):
+def test_discovery_follows_the_official_layout_and_skips_hidden_folders(dataset):
     root, files = dataset
+    hidden = root / "recorded_trackfiles" / ".TestScenarioForScripts"
+    hidden.mkdir()
+    scenes.write_csv(scenes.crossing(), hidden / "vehicle_tracks_000.csv")
     found = discover_recordings(root)
     assert [r.path for r in found] == files
     assert [r.key for r in found][:2] == ["SCN_Alpha__vehicle_tracks_000", "SCN_Alpha__vehicle_tracks_001"]
