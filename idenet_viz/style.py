@@ -3,11 +3,13 @@
 Colours are looked up by name (not output index) so that a type keeps its colour across pictures,
 analysis figures and models whose heads order the types differently. The paper's names get the paper's
 colours (Noticing purple, Yielding green, Caution blue); any other name gets a stable colour from a
-palette that avoids those and the vehicle colours.
+palette that avoids those and the vehicle colours: by its number for the unnamed ``type_N`` of a model
+before type naming (so they never share a colour), else by a hash of the name.
 """
 
 from __future__ import annotations
 
+import re
 import zlib
 from types import ModuleType
 
@@ -33,7 +35,9 @@ def type_colour(name: str) -> str:
         return NONE_COLOUR
     if key in KNOWN_TYPE_COLOURS:
         return KNOWN_TYPE_COLOURS[key]
-    return EXTRA_TYPE_COLOURS[zlib.crc32(key.encode()) % len(EXTRA_TYPE_COLOURS)]
+    numbered = re.search(r"(\d+)$", key)  # "type_0", "type_1", ...: distinct colours by number
+    slot = int(numbered.group(1)) if numbered else zlib.crc32(key.encode())
+    return EXTRA_TYPE_COLOURS[slot % len(EXTRA_TYPE_COLOURS)]
 
 
 def type_label(name: str) -> str:

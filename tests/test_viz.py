@@ -69,6 +69,7 @@ def test_type_colours_are_by_name_and_stable():
     assert type_colour("Yielding") == type_colour("yielding") != type_colour("caution")
     assert type_colour("none") == NONE_COLOUR
     assert type_colour("type_7") == type_colour("type_7")
+    assert len({type_colour(f"type_{c}") for c in range(3)}) == 3
 
 
 @pytest.mark.parametrize("scene", [scenes.stop_and_pass, scenes.crossing])
