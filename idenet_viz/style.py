@@ -46,8 +46,9 @@ def type_label(name: str) -> str:
 
 
 def type_initial(name: str) -> str:
-    """The one-letter abbreviation used in patterns such as ``N-Y-C``."""
-    return name.strip()[:1].upper() or "?"
+    """The abbreviation used in patterns such as ``N-Y-C``; ``T0``, ``T1``... for unnamed ``type_N``."""
+    numbered = re.search(r"(\d+)$", name.strip())
+    return f"T{numbered.group(1)}" if numbered else (name.strip()[:1].upper() or "?")
 
 
 def require_matplotlib() -> ModuleType:

@@ -187,6 +187,7 @@ def test_pattern_codes_and_order():
     names = ["type_9", "Caution", "Yielding", "Noticing"]
     assert [names[c] for c in canonical_order(names)] == ["Noticing", "Yielding", "Caution", "type_9"]
     assert pattern_code([3, 3, 2, 2, 1, 3], names) == "N-Y-C-N"
+    assert pattern_code([1, 0, 0], names) == "C-T9"
 
 
 def test_metrics_log_errors(tmp_path):
