@@ -25,6 +25,8 @@ MAX_SCATTER = 20_000
 MAX_KDE = 2_000
 #: Patterns listed in the pattern chart; the rest are summed into "other".
 TOP_PATTERNS = 8
+#: Train/test bars of the pattern chart and the share legend: neutral, so no split looks like a type.
+SPLIT_COLOUR = "#8a8a8a"
 #: Entries of a validation record that are counts, not curves.
 NOT_CURVES = frozenset({"n_labelled", "n_positive", "window_steps"})
 
@@ -247,12 +249,12 @@ def plot_type_distribution(
         bars = ax_types.bar(x, shares, width, color=colours, hatch=hatch, edgecolor="white")
         ax_types.bar_label(bars, fmt="%.2f", fontsize=8, padding=2)
         label = f"{split} ({len(steps.type_index):,} steps)"
-        legend.append(Patch(facecolor="#8a8a8a", edgecolor="white", hatch=hatch, label=label))
+        legend.append(Patch(facecolor=SPLIT_COLOUR, edgecolor="white", hatch=hatch, label=label))
     ax_types.set_xticks(np.arange(C), [type_label(type_names[c]) for c in order])
     ax_types.set_ylim(0, 1)
     ax_types.set_ylabel("share of in-window steps")
-    ax_types.set_title("type shares (hatched: test)", fontsize=10)
-    ax_types.legend(handles=legend, fontsize=8, loc="upper right")
+    ax_types.set_title("type shares", fontsize=10)
+    ax_types.legend(handles=legend, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2, frameon=False)
     tr, te = _pattern_shares(train.patterns), _pattern_shares(test.patterns)
     ranked = sorted(set(tr) | set(te), key=lambda p: -(tr.get(p, 0) + te.get(p, 0)))
     shown = ranked[:TOP_PATTERNS]
@@ -262,10 +264,12 @@ def plot_type_distribution(
         return sum(v for p, v in shares.items() if p not in shown) if row == "other" else shares.get(row, 0.0)
 
     y = np.arange(len(rows))
-    for k, (split, shares, colour) in enumerate((("train", tr, "#6c8ebf"), ("test", te, "#d79b00"))):
+    for k, (split, shares, hatch) in enumerate((("train", tr, ""), ("test", te, "//"))):
         n = len(train.patterns if split == "train" else test.patterns)
+        values = [value(shares, r) for r in rows]
+        label = f"{split} ({n:,} pairs)"
         bars = ax_pat.barh(
-            y + (k - 0.5) * width, [value(shares, r) for r in rows], width, color=colour, label=f"{split} ({n:,} pairs)"
+            y + (k - 0.5) * width, values, width, color=SPLIT_COLOUR, hatch=hatch, edgecolor="white", label=label
         )
         ax_pat.bar_label(bars, fmt="%.2f", fontsize=7, padding=2)
     ax_pat.set_yticks(y, rows)
@@ -273,7 +277,7 @@ def plot_type_distribution(
     ax_pat.set_xlabel("share of pairs with a window")
     ax_pat.set_xlim(0, max([*tr.values(), *te.values(), 0.1]) * 1.18)
     ax_pat.set_title("type patterns in order of appearance", fontsize=10)
-    ax_pat.legend(fontsize=8, loc="lower right")
+    ax_pat.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2, frameon=False)
     fig.suptitle(title, fontsize=11)
     return _save(fig, path)
 
