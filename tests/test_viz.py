@@ -279,3 +279,23 @@ def test_without_matplotlib_the_error_says_what_to_install(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code, str(tmp_path)], cwd=repo, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "pip install 'idenet[viz]'" in proc.stdout
+
+
+def test_pruned_pair_without_window_is_drawn(tmp_path):
+    """A pair the SDK pruned (no window, NaN type probabilities) still gets a picture when asked for."""
+    from dataclasses import replace
+
+    tracks = tracks_from_columns(scenes.far_apart(), source="x.csv")
+    base = fake_result(tracks, interacting=False)
+    T = len(base.frames)
+    pruned = replace(
+        base,
+        window=None,
+        types=(None,) * T,
+        pattern="",
+        pruned=True,
+        p_when=np.zeros(T, np.float32),
+        p_types=np.full((T, 3), np.nan, np.float32),
+    )
+    (path,) = plot_pair_results(tracks, [pruned], tmp_path, interacting_only=False)
+    assert_drawn(path)
