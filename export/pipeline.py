@@ -86,7 +86,8 @@ def export_checkpoint(
     log(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB)")
     if not int8:
         return ExportReport(out, parity)
-    q_out = write_atomic(quantize_int8(model), int8_path(out))
+    q_out = int8_path(out)
+    write_atomic(quantize_int8(model), q_out)
     log(f"wrote {q_out} ({q_out.stat().st_size / 1e6:.1f} MB)")
     if not recordings:
         log("no INTERACTION recording found: int8 agreement not measured")
