@@ -25,6 +25,7 @@ from torch import Tensor, nn
 from idenet_infer.pairs import FEATURES
 
 VARIANTS = ("mixed", "lstm", "transformer")
+RELATIVE_FEATURES = 5  # dx, dy, dvx, dvy, distance to the other agent
 
 
 @dataclass
@@ -46,6 +47,14 @@ class ModelConfig:
     vel_scale: float = 1.0
     pos_mean: list[float] = field(default_factory=lambda: [0.0, 0.0])  # zscore ablation only
     pos_std: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    # Also give each agent the other's relative position, relative velocity and their distance (after the
+    # same rotation and scaling): the interaction geometry a small model would otherwise have to learn.
+    relative_features: bool = False
+
+    @property
+    def input_size(self) -> int:
+        """Features per agent and step after preprocessing."""
+        return self.n_features + (RELATIVE_FEATURES if self.relative_features else 0)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -58,7 +67,9 @@ class ModelConfig:
 
 
 PRESETS: dict[str, ModelConfig] = {
-    "small": ModelConfig(hidden=32, heads=4, blocks=1),  # CPU budget: ~5 min per epoch on all five scenarios
+    # CPU budget: ~4 min per epoch on all five scenarios; relative features doubled the 3-epoch when IoU@0.6
+    # accuracy on an 8,000-pair subset (0.12 -> 0.23, see docs/RESULTS.md)
+    "small": ModelConfig(hidden=32, heads=4, blocks=1, relative_features=True),
     "paper": ModelConfig(hidden=384, heads=16, blocks=2),
 }
 
@@ -89,7 +100,12 @@ def preprocess(raw: Tensor, cfg: ModelConfig, angle: Tensor | None = None) -> Te
         pos = (pos - mean) / std
     else:
         pos = pos / cfg.pos_scale
-    return torch.cat([pos, vel / cfg.vel_scale, heading], dim=-1)
+    vel = vel / cfg.vel_scale
+    features = [pos, vel, heading]
+    if cfg.relative_features:
+        rel_pos, rel_vel = pos.flip(2) - pos, vel.flip(2) - vel  # the other agent, seen from each agent
+        features += [rel_pos, rel_vel, rel_pos.norm(dim=-1, keepdim=True)]
+    return torch.cat(features, dim=-1)
 
 
 class Attention(nn.Module):
@@ -219,7 +235,7 @@ class Encoder(nn.Module):
     def __init__(self, cfg: ModelConfig, causal: bool) -> None:
         super().__init__()
         self.cfg = cfg
-        self.embed = nn.Linear(cfg.n_features, cfg.hidden)
+        self.embed = nn.Linear(cfg.input_size, cfg.hidden)
         self.blocks = nn.ModuleList(STBlock(cfg, causal) for _ in range(cfg.blocks))
         self.ln = nn.LayerNorm(cfg.hidden)
 
