@@ -1,9 +1,11 @@
 """``idenet-tag``: tag every vehicle pair of a recording with the shipped IDE-Net model.
 
-The command is a thin shell over :mod:`idenet_infer`: check the options (before any slow work), load
-the model once, then for each input recording load, tag, write and summarise. Inputs come from
-:func:`_recordings` and each recording goes through :func:`_tag_recording`, so tagging a folder or
-adding per-recording outputs (plots) extends those two places rather than the command.
+The command is a thin shell over :mod:`idenet_infer`: check the options (before any slow work), then
+either tag one file (:func:`_tag_recording`: load the model once, load, tag, write, plot, summarise) or
+hand a folder to :func:`idenet_infer.dataset_tagging.tag_dataset` (:func:`_tag_folder`), which owns the
+parallelism, resume and per-recording failures, so the command only adds the progress bar and summary.
+Plotting (:mod:`idenet_viz`, extra ``idenet[viz]``) is imported only when ``--plot`` is given, so the
+command works with the SDK alone.
 
 User mistakes end in one ``error: ...`` line on stderr and exit status 1 (2 for malformed options);
 never a traceback.
@@ -24,10 +26,14 @@ from rich.table import Table
 
 from cli.tag_output import check_writable, write_tables
 from idenet_infer import EVENT_COLUMNS, ModelError, Tagger, TagResults, TrackFileError, frame_columns, load_tracks
+from idenet_infer.dataset_tagging import DatasetReport, tag_dataset
+from idenet_infer.tracks import Tracks
 
+# typer renders help with rich markup, which would swallow [viz] as a style tag: hence the \\[ escapes.
 HELP = (
-    "Tag whether, when and what vehicle pairs of an INTERACTION recording interact.\n\n"
-    "RECORDING is a track file (vehicle_tracks_NNN.csv or .csv.gz). Every pair of vehicles that share at "
+    "Tag whether, when and what vehicle pairs of an INTERACTION recording, or of a whole dataset, interact.\n\n"
+    "RECORDING is a track file (vehicle_tracks_NNN.csv or .csv.gz) or a folder (see Folders below). Every "
+    "pair of vehicles that share at "
     "least --min-overlap seconds is tagged (or only the --pairs given); pairs that never come near each "
     "other (the model's proximity distance) are reported not interacting without running the network.\n\n"
     "--out writes the events table, one row per pair, as .csv or .json: track_id_1, track_id_2, "
@@ -35,11 +41,30 @@ HELP = (
     "(window fields empty when not interacting; a pattern reads like noticing>yielding>caution).\n\n"
     "--frames writes one .csv row per pair and frame: track_id_1, track_id_2, frame_id, timestamp_ms, "
     "p_when, one p_<type> column per interaction type of the model, and type (empty outside the window).\n\n"
+    "--plot DIR (needs pip install 'idenet\\[viz]') draws DIR/<id1>-<id2>.png for each interacting pair, or "
+    "for each of the --pairs given: the map, both trajectories coloured by interaction type, and a timeline "
+    "of the probabilities with the predicted window (and the rules' window when the map is known). The map "
+    "is found when the recording sits in the dataset's layout (recorded_trackfiles/<scenario>/ beside "
+    "maps/<scenario>.osm), or given with --map. --gif adds an animation per pair; it is slow, about 25 s "
+    "per pair, so combine it with --pairs.\n\n"
+    "Folders: when RECORDING is a folder (the dataset root or any folder of track files, searched "
+    "recursively), every recording is tagged into one --out table (.csv, or .parquet with pip install "
+    "'idenet\\[parquet]') with scenario and recording columns in front. --workers N tags N recordings at once "
+    "(one process each, one thread per process). --ray ADDRESS runs them on Ray instead (pip install "
+    "'idenet\\[ray]'), with --workers actors: ADDRESS is local (start a local Ray), auto (the cluster of this "
+    "node), HEAD_IP:6379 or ray://HEAD_IP:10001. Finished recordings are kept in <out>.parts/, so rerunning "
+    "the same command after an interruption resumes; a bad file is reported with its reason and does not "
+    "stop the others. --frames, --pairs and --plot are single-file options.\n\n"
     "Without --out a summary is printed on stdout. Progress and messages go to stderr. Exit status 0 on "
-    "success, 1 on a bad input file or model, 2 on malformed options.\n\n"
+    "success, 1 on a bad input file or model (in a folder: when any recording failed), 2 on malformed "
+    "options.\n\n"
     "Examples:\n\n"
     "idenet-tag vehicle_tracks_000.csv.gz --out events.csv --frames frames.csv\n\n"
-    "idenet-tag vehicle_tracks_000.csv --pairs 12-15,3-9\n"
+    "idenet-tag vehicle_tracks_000.csv --pairs 12-15,3-9\n\n"
+    "idenet-tag DATA/recorded_trackfiles/DR_USA_Roundabout_FT/vehicle_tracks_000.csv --plot plots/\n\n"
+    "idenet-tag vehicle_tracks_000.csv --plot plots/ --map DR_USA_Roundabout_FT.osm --pairs 12-15 --gif\n\n"
+    "idenet-tag DATA/ --out events.parquet --workers 8\n\n"
+    "idenet-tag DATA/ --out events.csv --ray auto --workers 64\n"
 )
 
 stdout = Console(highlight=False, soft_wrap=True)  # resolves sys.stdout at print time (test runners swap it)
@@ -57,6 +82,11 @@ class TagOptions:
     threads: int
     pairs: list[tuple[str, str]] | None
     min_overlap_s: float
+    plot: Path | None
+    map_path: Path | None
+    gif: bool
+    workers: int
+    ray: str | None
 
 
 def parse_pairs(text: str) -> list[tuple[str, str]]:
@@ -74,29 +104,74 @@ def parse_pairs(text: str) -> list[tuple[str, str]]:
 
 def _options(
     recording: Path, out: Path | None, frames: Path | None, model: Path | None, threads: int, pairs: str | None,
-    min_overlap: float,
+    min_overlap: float, plot: Path | None = None, map_path: Path | None = None, gif: bool = False,
+    workers: int = 1, ray: str | None = None,
 ) -> TagOptions:
-    """Validate everything that can be checked without reading the recording."""
+    """Validate everything that can be checked without reading the recording (or tagging a folder)."""
     if not recording.exists():
         raise ValueError(f"{recording}: no such file")
-    if recording.is_dir():
-        raise ValueError(f"{recording}: is a folder; give one track file (vehicle_tracks_NNN.csv)")
     if threads < 1:
         raise ValueError(f"--threads must be at least 1, got {threads}")
     if not min_overlap >= 0:  # also rejects NaN
         raise ValueError(f"--min-overlap must be a number of seconds >= 0, got {min_overlap}")
+    if recording.is_dir():
+        _check_folder_options(recording, out, frames, pairs, plot, map_path, gif, workers, ray)
+    else:
+        _check_file_options(out, frames, plot, map_path, gif, workers, ray)
+    return TagOptions(
+        recording, out, frames, model, threads, parse_pairs(pairs) if pairs else None, min_overlap,
+        plot, map_path, gif, workers, ray,
+    )
+
+
+def _check_file_options(
+    out: Path | None, frames: Path | None, plot: Path | None, map_path: Path | None, gif: bool, workers: int,
+    ray: str | None,
+) -> None:
+    """The single-file outputs are writable and the plotting extra is there, so no tagging is wasted."""
+    if workers != 1 or ray is not None:
+        raise ValueError("--workers and --ray tag a folder of recordings; give a folder, or drop them")
     if out is not None:
         check_writable(out, "--out")
     if frames is not None:
         check_writable(frames, "--frames", (".csv",))
     if out is not None and frames is not None and out.resolve() == frames.resolve():
         raise ValueError("--out and --frames name the same file")
-    return TagOptions(recording, out, frames, model, threads, parse_pairs(pairs) if pairs else None, min_overlap)
+    if plot is None:
+        if map_path is not None or gif:
+            raise ValueError("--map and --gif belong to --plot DIR; add --plot")
+        return
+    if plot.exists() and not plot.is_dir():
+        raise ValueError(f"--plot {plot}: is a file, not a folder")
+    if not plot.parent.is_dir():
+        raise ValueError(f"--plot {plot}: folder {plot.parent} does not exist")
+    if map_path is not None and not map_path.is_file():
+        raise ValueError(f"--map {map_path}: no such map file")
+    try:
+        from idenet_viz.style import require_matplotlib
+
+        require_matplotlib()
+    except ImportError as err:  # the message is the install hint
+        raise ValueError(str(err)) from None
 
 
-def _recordings(options: TagOptions) -> list[Path]:
-    """The track files to tag: one file today (a folder of recordings would expand here)."""
-    return [options.recording]
+def _check_folder_options(
+    folder: Path, out: Path | None, frames: Path | None, pairs: str | None, plot: Path | None,
+    map_path: Path | None, gif: bool, workers: int, ray: str | None,
+) -> None:
+    """A folder goes to ``tag_dataset``, which writes one events table and nothing per recording."""
+    if out is None:
+        raise ValueError(f"{folder}: is a folder; tagging a folder needs --out events.csv (or .parquet)")
+    single_file = {"--frames": frames is not None, "--pairs": pairs is not None, "--plot": plot is not None,
+                   "--map": map_path is not None, "--gif": gif}
+    refused = [name for name, given in single_file.items() if given]
+    if refused:
+        raise ValueError(f"{', '.join(refused)}: single-file options; give one track file, not the folder {folder}")
+    check_writable(out, "--out", (".csv", ".parquet"))
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    if ray is not None and (not ray.strip() or ray.startswith("-")):
+        raise ValueError(f"--ray needs an ADDRESS (local, auto, HEAD_IP:6379 or ray://HEAD_IP:10001), got {ray!r}")
 
 
 def _tag_recording(tagger: Tagger, path: Path, options: TagOptions) -> TagResults:
@@ -125,7 +200,62 @@ def _tag_recording(tagger: Tagger, path: Path, options: TagOptions) -> TagResult
     write_tables(tables)
     for path_out, rows, _ in tables:
         stderr.print(f"wrote {path_out} ({len(rows)} rows)", markup=False)
+    if options.plot is not None:
+        _plot(tracks, results, options)
     return results
+
+
+def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
+    """Draw the interacting pairs (or every pair the user named), one call per pair for the progress bar.
+
+    Rule windows need the map's stop lines, so they are computed only when a map is known; without one
+    the timeline shows the model's window alone rather than a rule window that ignores stop lines.
+    """
+    from idenet_viz import plot_pair_results
+    from idenet_viz.map_layer import find_map
+    from idenet_viz.rule_windows import rule_windows
+
+    chosen = list(results) if options.pairs is not None else results.interacting
+    map_path = options.map_path or find_map(tracks.source)
+    windows = None
+    if map_path is not None and chosen:
+        windows = rule_windows(tracks, [(p.track_id_1, p.track_id_2) for p in chosen], map_path)
+    options.plot.mkdir(exist_ok=True)  # also when no pair interacts: the folder asked for exists
+    written: list[Path] = []
+    with Progress(
+        TextColumn("plotting"), BarColumn(), MofNCompleteColumn(), TextColumn("pairs"), TimeElapsedColumn(),
+        console=stderr, transient=True, disable=not stderr.is_terminal,
+    ) as bar:
+        for result in bar.track(chosen, description="plot"):
+            written += plot_pair_results(
+                tracks, [result], options.plot, map_path=map_path, gif=options.gif, rule_windows=windows,
+                model_name=results.model_version, interacting_only=options.pairs is None,
+            )
+    where = f"map {map_path}" if map_path is not None else "no map"
+    stderr.print(f"wrote {len(written)} pictures of {len(chosen)} pairs to {options.plot} ({where})", markup=False)
+
+
+def _tag_folder(options: TagOptions) -> DatasetReport:
+    """Tag every recording under the folder into ``--out`` with one progress bar, then say what happened."""
+    with Progress(
+        TextColumn("tagging"), BarColumn(), MofNCompleteColumn(), TextColumn("recordings, {task.fields[pairs]} pairs"),
+        TimeElapsedColumn(), console=stderr, transient=True, disable=not stderr.is_terminal,
+    ) as bar:
+        task = bar.add_task("tag", total=None, pairs=0)
+        report = tag_dataset(
+            options.recording, options.out, workers=options.workers, model=options.model,
+            min_overlap_s=options.min_overlap_s, ray_address=options.ray,
+            progress=lambda u: bar.update(task, completed=u.finished, total=u.total, pairs=u.pairs),
+        )
+    stderr.print(
+        f"{len(report.done)} recordings tagged, {len(report.skipped)} skipped (already in {report.parts_dir}), "
+        f"{len(report.failed)} failed",
+        markup=False,
+    )
+    for failure in report.failed:
+        stderr.print(f"failed {failure.recording.scenario}/{failure.recording.name}: {failure.reason}", markup=False)
+    stderr.print(f"wrote {report.out} ({report.rows} rows)", markup=False)
+    return report
 
 
 def _summary(results: TagResults) -> None:
@@ -153,28 +283,68 @@ app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
 
 @app.command(help=HELP)
 def tag(
-    recording: Annotated[Path, typer.Argument(help="Track file: vehicle_tracks_NNN.csv or .csv.gz.")],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Events table, .csv or .json.")] = None,
+    recording: Annotated[
+        Path, typer.Argument(help="Track file (vehicle_tracks_NNN.csv or .csv.gz), or a folder of them.")
+    ],
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Events table: .csv or .json (a folder: .csv or .parquet).")
+    ] = None,
     frames: Annotated[Path | None, typer.Option("--frames", help="Per-frame table, .csv.")] = None,
     model: Annotated[
         Path | None, typer.Option("--model", help="ONNX model file (default: the model shipped in idenet_infer).")
     ] = None,
-    threads: Annotated[int, typer.Option("--threads", help="CPU threads for the network.")] = DEFAULT_THREADS,
+    threads: Annotated[
+        int, typer.Option("--threads", help="CPU threads for the network (one file; a folder uses --workers).")
+    ] = DEFAULT_THREADS,
     pairs: Annotated[
         str | None, typer.Option("--pairs", help="Only these pairs: ID1-ID2[,ID1-ID2...], e.g. 12-15,3-9.")
     ] = None,
     min_overlap: Annotated[
         float, typer.Option("--min-overlap", metavar="SECONDS", help="Shortest common time of a tagged pair.")
     ] = 1.0,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", metavar="DIR", help="Draw DIR/<id1>-<id2>.png per interacting (or --pairs) pair."),
+    ] = None,
+    map_path: Annotated[
+        Path | None,
+        typer.Option(
+            "--map", metavar="MAP.osm", help="Lanelet2 map for --plot (default: found in the dataset's layout)."
+        ),
+    ] = None,
+    gif: Annotated[
+        bool, typer.Option("--gif", help="With --plot, also an animated DIR/<id1>-<id2>.gif (slow: ~25 s per pair).")
+    ] = False,
+    workers: Annotated[
+        int, typer.Option("--workers", help="A folder: recordings tagged at once (processes, or Ray actors).")
+    ] = 1,
+    ray: Annotated[
+        str | None,
+        typer.Option(
+            "--ray", metavar="ADDRESS",
+            help="A folder: tag on Ray (idenet\\[ray]); ADDRESS local (start one here), auto, HOST:PORT, ray://...",
+        ),
+    ] = None,
 ) -> None:
     try:
-        options = _options(recording, out, frames, model, threads, pairs, min_overlap)
-        tagger = Tagger(options.model, threads=options.threads)
-        for path in _recordings(options):
-            results = _tag_recording(tagger, path, options)
-            if options.out is None:
-                _summary(results)
-    except (TrackFileError, ModelError, ValueError, KeyError, OSError) as err:
+        options = _options(
+            recording, out, frames, model, threads, pairs, min_overlap, plot, map_path, gif, workers, ray
+        )
+        if options.recording.is_dir():
+            report = _tag_folder(options)
+            if not report.ok:
+                total = len(report.done) + len(report.skipped) + len(report.failed)
+                stderr.print(
+                    f"error: {len(report.failed)} of {total} recordings failed (reasons above); "
+                    "rerun the same command to retry them",
+                    markup=False,
+                )
+                raise typer.Exit(1)
+            return
+        results = _tag_recording(Tagger(options.model, threads=options.threads), options.recording, options)
+        if options.out is None:
+            _summary(results)
+    except (TrackFileError, ModelError, ValueError, KeyError, OSError, ImportError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
         stderr.print(f"error: {message}", markup=False)
         raise typer.Exit(1) from None

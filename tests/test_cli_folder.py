@@ -1,0 +1,133 @@
+"""``idenet-tag FOLDER --out TABLE``: a folder of recordings gives what tagging each file alone gives.
+
+In-process with typer's runner (one worker: no process start-up), plus one real process with two worker
+processes. Rows are compared as the text of the table against the SDK's rows for each file alone, so the
+folder mode can neither drop, add nor alter a pair.
+"""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cli.tag import app
+from idenet_infer import EVENT_COLUMNS, Tagger
+from idenet_infer.dataset_tagging import DATASET_COLUMNS
+from tests import scenes
+from tests.dataset_helpers import combine
+from tests.test_cli_tag import assert_one_line_error
+
+REPO = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+#: scenario/recording -> scene: near, far and pruned pairs, in two scenario folders.
+RECORDINGS = {
+    ("SCN_A", "vehicle_tracks_000"): lambda: scenes.crossing(1.0),
+    ("SCN_A", "vehicle_tracks_001"): lambda: combine(scenes.following(), scenes.far_apart()),
+    ("SCN_B", "vehicle_tracks_000"): lambda: scenes.stop_and_pass(),
+}
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("data")
+    for (scenario, name), scene in RECORDINGS.items():
+        (root / scenario).mkdir(exist_ok=True)
+        scenes.write_csv(scene(), root / scenario / f"{name}.csv")
+    return root
+
+
+@pytest.fixture(scope="module")
+def alone(folder: Path) -> list[dict]:
+    """Each file tagged alone with the shipped model, as the folder table's text would hold it."""
+    tagger = Tagger()
+    rows = []
+    for scenario, name in RECORDINGS:
+        for row in tagger.tag(folder / scenario / f"{name}.csv").to_rows():
+            text = {c: "" if row[c] is None else str(row[c]) for c in EVENT_COLUMNS}
+            rows.append({"scenario": scenario, "recording": name, **text})
+    return rows
+
+
+def invoke(*args: object):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        assert tuple(reader.fieldnames or ()) == DATASET_COLUMNS
+        return list(reader)
+
+
+def key(row: dict) -> tuple[str, ...]:
+    return row["scenario"], row["recording"], row["track_id_1"], row["track_id_2"]
+
+
+def test_folder_gives_the_rows_of_each_file_alone_with_scenario_and_recording(
+    folder: Path, alone: list[dict], tmp_path: Path
+) -> None:
+    out = tmp_path / "events.csv"
+    result = invoke(folder, "--out", out)
+    assert result.exit_code == 0, result.stderr
+    assert sorted(read_csv(out), key=key) == sorted(alone, key=key)
+    assert "3 recordings tagged, 0 skipped" in result.stderr and "0 failed" in result.stderr
+    assert f"wrote {out} ({len(alone)} rows)" in result.stderr
+
+    again = invoke(folder, "--out", out)  # resumes: everything is already in the parts
+    assert again.exit_code == 0, again.stderr
+    assert "0 recordings tagged, 3 skipped" in again.stderr
+    assert sorted(read_csv(out), key=key) == sorted(alone, key=key)
+
+
+def test_a_corrupt_recording_is_reported_and_the_others_are_tagged(
+    folder: Path, alone: list[dict], tmp_path: Path
+) -> None:
+    data = tmp_path / "data"
+    shutil.copytree(folder, data)
+    (data / "SCN_A" / "vehicle_tracks_002.csv").write_text("hello,world\n1,2\n")
+    out = tmp_path / "events.csv"
+    result = invoke(data, "--out", out)
+    assert result.exit_code == 1
+    assert "failed SCN_A/vehicle_tracks_002:" in result.stderr and "missing column" in result.stderr
+    assert_one_line_error(result, "1 of 4 recordings failed")
+    assert sorted(read_csv(out), key=key) == sorted(alone, key=key)
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        ([], "tagging a folder needs --out"),
+        (["--out", "{tmp}/events.json"], "must end in .csv or .parquet"),
+        (["--out", "{tmp}/e.csv", "--frames", "{tmp}/frames.csv"], "--frames: single-file options"),
+        (["--out", "{tmp}/e.csv", "--pairs", "1-2", "--plot", "{tmp}/p"], "--pairs, --plot: single-file options"),
+        (["--out", "{tmp}/e.csv", "--workers", "0"], "--workers must be at least 1"),
+    ],
+)
+def test_folder_refuses_single_file_options(args: list[str], fragment: str, folder: Path, tmp_path: Path) -> None:
+    result = invoke(folder, *(a.format(tmp=tmp_path) for a in args))
+    assert result.exit_code == 1
+    assert_one_line_error(result, fragment)
+    assert not list(tmp_path.iterdir())  # refused before any work: no table, no parts
+
+
+@pytest.mark.parametrize("args", [["--workers", "2"], ["--ray", "local"]])
+def test_a_single_file_refuses_folder_options(args: list[str], folder: Path) -> None:
+    result = invoke(folder / "SCN_B" / "vehicle_tracks_000.csv", *args)
+    assert_one_line_error(result, "--workers and --ray tag a folder")
+
+
+def test_real_process_with_two_workers_writes_the_same_table(folder: Path, alone: list[dict], tmp_path: Path) -> None:
+    out = tmp_path / "events.csv"
+    proc = subprocess.run(
+        [sys.executable, "-m", "cli.tag", str(folder), "--out", str(out), "--workers", "2"],
+        cwd=REPO, capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(read_csv(out), key=key) == sorted(alone, key=key)
+    assert proc.stdout == "" and "Traceback" not in proc.stderr
