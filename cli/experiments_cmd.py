@@ -23,6 +23,8 @@ def experiments(
                                            "subsample).")] = 1000,
     max_val: Annotated[int, typer.Option("--max-val", min=1, help="Validation pairs per run (epoch "
                                          "selection).")] = 300,
+    max_test: Annotated[int | None, typer.Option("--max-test", min=1, help="Test pairs per run (seeded "
+                                                 "subsample); default the whole test split.")] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     work: Annotated[Path, typer.Option("--work", help="Folder for the runs' checkpoints.")] = DEFAULT_WORK,
 ) -> None:
@@ -39,7 +41,7 @@ def experiments(
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     command = "idenet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    results = run_experiments(cache, out, Budget(epochs, max_train, max_val, seed), command, work,
+    results = run_experiments(cache, out, Budget(epochs, max_train, max_val, max_test, seed), command, work,
                               log=lambda msg: typer.echo(msg, err=True))
     typer.echo(f"{len(results['runs'])} runs in {results['wall_seconds'] / 60:.1f} min -> {out}")
 

@@ -7,9 +7,9 @@
 4. type shares train vs test and the confident-step share of the full mixed model on all scenarios.
 
 Budget: every run trains ``epochs`` epochs on at most ``max_train`` randomly chosen training pairs
-(seeded), selects its epoch on at most ``max_val`` validation pairs, and is tested on the whole test
-split. Single = train/test on one scenario; Transfer = train on the other scenarios; Finetune = the
-Transfer model trained further on the scenario.
+(seeded), selects its epoch on at most ``max_val`` validation pairs, and is tested on the test split
+(or a seeded subsample of ``max_test`` pairs of it). Single = train/test on one scenario; Transfer = train
+on the other scenarios; Finetune = the Transfer model trained further on the scenario.
 """
 
 from __future__ import annotations
@@ -78,6 +78,7 @@ class Budget:
     epochs: int = 3
     max_train: int = 1000
     max_val: int = 300
+    max_test: int | None = None  # test pairs per run (seeded subsample, the same for every variant)
     seed: int = 0
 
 
@@ -120,7 +121,8 @@ class Runner:
             cfg, self.work / name, progress=False, init=init, whether_from_when=whether_from_when, full_eval=full,
         )
         model = result.best.model
-        test = evaluate(model, self.split(test_on, "test", None), whether_from_when=whether_from_when, types=full)
+        test_set = self.split(test_on, "test", self.budget.max_test)
+        test = evaluate(model, test_set, whether_from_when=whether_from_when, types=full)
         record = {"name": name, "best_epoch": result.best_epoch, "seconds": round(time.perf_counter() - t0, 1),
                   "test": test, "model": model, "type_names": result.best.type_names}
         if full:
@@ -213,6 +215,7 @@ def render(r: dict) -> str:
     S = r["scenarios"]
     b = r["budget"]
     m = r["base_config"]["model"]
+    tested = "the whole test split" if b["max_test"] is None else f"at most {b['max_test']} test pairs"
     lines = [
         "# IDE-Net experiments: our reproduction beside the paper",
         "",
@@ -220,7 +223,9 @@ def render(r: dict) -> str:
         "",
         f"Budget: every run trains {b['epochs']} epochs on at most {b['max_train']} randomly chosen training pairs "
         f"(seed {b['seed']}), keeps its best epoch by validation (whether acc + when IoU@0.6 acc) on at most "
-        f"{b['max_val']} validation pairs, and is tested on the whole test split. Model: the `small` preset "
+        f"{b['max_val']} validation pairs, and is tested on "
+        f"{tested} "
+        f"(seeded subsample, the same for every block). Model: the `small` preset "
         f"(hidden {m['hidden']}, {m['heads']} heads, {m['blocks']} ST-Block), lr {r['base_config']['lr']}, "
         f"batch {r['base_config']['batch_size']}, training crops of {r['base_config']['max_len']} steps; 2 CPU cores. "
         f"The paper trains 250 epochs on all pairs with hidden 384 and 2 blocks. {len(r['runs'])} runs, wall time "

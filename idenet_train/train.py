@@ -25,9 +25,8 @@ from idenet_train.evaluate import evaluate, name_types, predict
 from idenet_train.losses import LossWeights, total_loss
 from idenet_train.model import PRESETS, IDENet, ModelConfig
 
-
 #: The small preset's loss weights. With the paper's uncertainty weight (0.007, 33x below the prior's)
-#: the uniform type output is a stationary point that 250 epochs escape but a few CPU epochs do not;
+#: the uniform type output is a stationary point that a few CPU epochs do not leave (the paper trains 250);
 #: with uncertainty = prior the two terms are exactly minus the mutual information between step and type.
 #: The rotation weight then has to exceed the gain of a confident but orientation-dependent type.
 SMALL_WEIGHTS = LossWeights(uncertainty=0.233, rotation=1.0)
