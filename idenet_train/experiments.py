@@ -227,7 +227,8 @@ def render(r: dict) -> str:
         f"{tested} "
         f"(seeded subsample, the same for every block). Model: the `small` preset "
         f"(hidden {m['hidden']}, {m['heads']} heads, {m['blocks']} ST-Block), lr {r['base_config']['lr']}, "
-        f"batch {r['base_config']['batch_size']}, training crops of {r['base_config']['max_len']} steps; 2 CPU cores. "
+        f"batch {r['base_config']['batch_size']}, training crops of {r['base_config']['max_len']} steps; "
+        "one thread per run on the shared 2-core CPU box. "
         f"The paper trains 250 epochs on all pairs with hidden 384 and 2 blocks. {len(r['runs'])} runs, wall time "
         f"{r['wall_seconds'] / 60:.1f} min.",
         "",
@@ -273,13 +274,13 @@ def render(r: dict) -> str:
         lines.append(f"| {v} | " + " | ".join(cells) + " |")
     lines += ["", "## 3. Multi-task ablation (all scenarios, mixed)", "",
               "With *when* only, a pair counts as interacting when its predicted window exists (as in the paper).",
-              "", "| Tasks | Whether acc | When acc | Best epoch | Paper whether / when / best epoch |",
+              "", "| Tasks | Whether acc | When acc | Best epoch | Paper whether / when / best epoch (of ~300) |",
               "|---|---|---|---|---|"]
     for task in (*TASKS, "all"):
         t, p = r["tasks"][task], PAPER_TASKS[task]
         when = "-" if task == "whether only" else _f(t["when_iou_acc"])
         lines.append(f"| {task} | {_f(t['whether_acc'])} | {when} | {t['best_epoch']} of {b['epochs']} | "
-                     f"{_f(p[0])} / {_f(p[1])} / {p[2]} of 250 |")
+                     f"{_f(p[0])} / {_f(p[1])} / {p[2]} |")
     ty = r["types"]
     names = list(ty["train"])
     lines += ["", "## 4. Types: shares over predicted-window steps and confidence (all scenarios, mixed)", "",
