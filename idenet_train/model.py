@@ -67,8 +67,8 @@ class ModelConfig:
 
 
 PRESETS: dict[str, ModelConfig] = {
-    # CPU budget: ~4 min per epoch on all five scenarios; relative features doubled the 3-epoch when IoU@0.6
-    # accuracy on an 8,000-pair subset (0.12 -> 0.23, see docs/RESULTS.md)
+    # CPU budget: ~3.5 min per epoch on all five scenarios, 1 thread; the relative features raised validation
+    # when IoU@0.6 accuracy at equal epochs (models/MODEL_CARD.md)
     "small": ModelConfig(hidden=32, heads=4, blocks=1, relative_features=True),
     "paper": ModelConfig(hidden=384, heads=16, blocks=2),
 }
