@@ -157,7 +157,11 @@ def train(
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    if init is not None:
+    last_path = out_dir / "last.pt"
+    last = load_checkpoint(last_path) if resume and last_path.is_file() else None
+    if last is not None:  # its config keeps the scales fitted when the run started
+        model = last.model
+    elif init is not None:
         model = IDENet(init.cfg)
         model.load_state_dict(init.state_dict())
     else:
@@ -171,9 +175,7 @@ def train(
     history: list[dict] = []
     start_epoch, best_score, best_epoch, elapsed = 0, -1.0, 0, 0.0
     log_path = out_dir / "metrics.jsonl"
-    if resume and (out_dir / "last.pt").is_file():
-        last = load_checkpoint(out_dir / "last.pt")
-        model.load_state_dict(last.model.state_dict())
+    if last is not None:
         state = last.state
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])

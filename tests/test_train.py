@@ -81,6 +81,15 @@ def test_resume_after_an_interruption_reaches_the_same_weights(data, tmp_path, t
     assert all(torch.equal(full[k], after[k]) for k in full)
 
 
+def test_resume_keeps_the_scales_fitted_when_the_run_started(data, tmp_path):
+    one_epoch = TrainConfig(**{**TINY.__dict__, "epochs": 1})
+    first = train(*data, one_epoch, tmp_path, progress=False).best.config
+    other_train_set = make_samples(24, seed=7)
+    resumed = train(other_train_set, data[1], TINY, tmp_path, resume=True, progress=False).best.config
+    assert fit_normalization(other_train_set, TINY.model).pos_scale != pytest.approx(first.pos_scale)
+    assert (resumed.pos_scale, resumed.vel_scale) == (first.pos_scale, first.vel_scale)
+
+
 def test_scales_are_fitted_after_coordinate_invariance(data):
     cfg = fit_normalization(data[0], ModelConfig())
     pos = data[0].features[:, :, :2]
