@@ -31,7 +31,7 @@ from idenet_infer.tracks import Tracks, as_tracks
 #: The trained model that ships inside the package.
 DEFAULT_MODEL = Path(__file__).resolve().parent / "model" / "idenet.onnx"
 DEFAULT_BATCH_SIZE = 64
-#: Padded steps per network call: bounds memory (a few MB of activations at hidden 64) for long pairs.
+#: Padded steps per network call: bounds memory (a few MB of activations at hidden 32) for long pairs.
 DEFAULT_MAX_BATCH_STEPS = 4096
 
 TracksLike = Tracks | Mapping[str, object] | str | os.PathLike

@@ -108,7 +108,7 @@ def load_tracks(path: str | os.PathLike) -> Tracks:
     for r, row in enumerate(body):
         if len(row) != width:
             raise TrackFileError(f"{path}: row {r + 2} has {len(row)} fields, the header has {width}")
-    table = np.array(body, dtype=str) if body else np.empty((0, width), dtype=str)
+    table = np.array(body, dtype=str)
     columns = {name: table[:, index[name]] for name in (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS) if name in index}
     return tracks_from_columns(columns, source=str(path))
 

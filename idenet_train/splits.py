@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import re
 
-SPLITS = ("train", "val", "test")
 _INDEX = re.compile(r"(\d+)(?:\.csv(?:\.gz)?|\.npz)?$")
 
 
