@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from idenet_infer.results import longest_run as sdk_longest_run
 from idenet_train.batching import lengths_of, make_batch, sequential_batches
 from idenet_train.model import IDENet
 
@@ -64,14 +65,11 @@ def predict(model: IDENet, samples, batch_size: int = 64, rotation_seed: int | N
 
 
 def longest_run(active: np.ndarray) -> tuple[int, int]:
-    """Inclusive (start, end) of the longest run of True in ``active``; (-1, -1) when there is none."""
-    if not active.any():
-        return -1, -1
-    padded = np.concatenate([[False], active, [False]]).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    starts, ends = edges[::2], edges[1::2]
-    k = int(np.argmax(ends - starts))
-    return int(starts[k]), int(ends[k] - 1)
+    """Inclusive (start, end) of the longest run of True in ``active``; (-1, -1) when there is none.
+
+    The SDK's own window rule, so that the metric scores exactly the windows users are given.
+    """
+    return sdk_longest_run(active) or (-1, -1)
 
 
 def iou(a: tuple[int, int], b: tuple[int, int]) -> float:
