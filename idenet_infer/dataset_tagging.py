@@ -364,8 +364,11 @@ def _merge(parts: Path, recordings: list[Recording], out: Path) -> int:
     tables = ((rec, read_events(_part_path(parts, rec))) for rec in recordings)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
-    rows = _write_parquet(tables, tmp) if out.suffix == ".parquet" else _write_csv(tables, tmp)
-    os.replace(tmp, out)
+    try:
+        rows = _write_parquet(tables, tmp) if out.suffix == ".parquet" else _write_csv(tables, tmp)
+        os.replace(tmp, out)
+    finally:  # a failed merge leaves neither a half table nor its temporary file
+        tmp.unlink(missing_ok=True)
     return rows
 
 
