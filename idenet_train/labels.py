@@ -149,7 +149,8 @@ def collision_points(
 ) -> CollisionPoints:
     """The pair's potential collision point on each car's path (see :class:`CollisionPoints`).
 
-    Only path ahead of each car at the pair's first frame counts; the point is the pair of path samples
+    Only the path each car drives during the pair's common frames counts (what the pair's sample holds, so
+    the label is a function of the network's input); the point is the pair of path samples
     within the sum of half widths that minimises the summed distance to go (the first place the paths
     meet, for crossings and merges alike). Pairs are processed in chunks of similar path lengths, each as
     one dense distance tensor.
@@ -166,9 +167,12 @@ def collision_points(
     count = np.diff(start)
     r0a = rows_at(tracks, pairs.a, pairs.first_frame)
     r0b = rows_at(tracks, pairs.b, pairs.first_frame)
+    last = pairs.first_frame + pairs.n_frames - 1
     ia0 = np.minimum(np.ceil(s_row[r0a] / step).astype(np.int64), count[pairs.a] - 1)
     ib0 = np.minimum(np.ceil(s_row[r0b] / step).astype(np.int64), count[pairs.b] - 1)
-    na, nb = count[pairs.a] - ia0, count[pairs.b] - ib0
+    ia1 = np.floor(s_row[rows_at(tracks, pairs.a, last)] / step).astype(np.int64)  # last sample inside the pair
+    ib1 = np.floor(s_row[rows_at(tracks, pairs.b, last)] / step).astype(np.int64)
+    na, nb = np.maximum(ia1 - ia0 + 1, 1), np.maximum(ib1 - ib0 + 1, 1)
     width = np.where(np.isfinite(tracks.width), tracks.width, 1.8)
     thr = 0.5 * (width[tracks.segments[pairs.a, 0]] + width[tracks.segments[pairs.b, 0]])
 

@@ -133,7 +133,7 @@ def test_labelling_ft_000_is_vectorised_fast_and_sensible(data_root):
     assert elapsed <= 5.0
     assert len(samples) == 1222
     counts = {k: int((samples.whether == k).sum()) for k in (POSITIVE, NEGATIVE, NOT_SURE)}
-    assert counts == {POSITIVE: 103, NEGATIVE: 1022, NOT_SURE: 97}
+    assert counts == {POSITIVE: 76, NEGATIVE: 1088, NOT_SURE: 58}
     pos = samples.whether == POSITIVE
     assert np.all((samples.when_start[pos] >= 0) & (samples.when_start[pos] <= samples.when_end[pos]))
     assert np.all(samples.when_end[pos] < np.diff(samples.offsets)[pos])
