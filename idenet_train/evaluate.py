@@ -112,6 +112,26 @@ def whether_when_metrics(samples, preds: Predictions, whether_from_when: bool = 
     }
 
 
+def fit_when_offset(samples, preds: Predictions, offset: float = 0.0) -> tuple[float, float]:
+    """The when-logit offset that maximises when IoU@0.6 accuracy on ``samples``, and that accuracy.
+
+    ``preds`` come from a model whose offset is ``offset``. Windows are read at ``p_when > 0.5``; moving
+    that cut to ``q`` on these probabilities is the same as adding ``-logit(q)`` to the logit, so the
+    search runs over cuts q in 0.05..0.95 (ties: the cut nearest 0.5, which leaves the model as it is).
+    """
+    positives = np.flatnonzero((samples.whether == 1) & (samples.when_start >= 0))
+    if not len(positives):
+        return offset, float("nan")
+    labels = [(int(samples.when_start[i]), int(samples.when_end[i])) for i in positives]
+    best_cut, best_acc = 0.5, -1.0
+    for cut in sorted(np.round(np.arange(0.05, 0.951, 0.05), 2), key=lambda q: abs(q - 0.5)):
+        ious = [iou(longest_run(preds.p_when[preds.steps(i)] > cut), w) for i, w in zip(positives, labels, strict=True)]
+        acc = float((np.array(ious) > IOU_THRESHOLD).mean())
+        if acc > best_acc:
+            best_cut, best_acc = float(cut), acc
+    return offset - float(np.log(best_cut / (1 - best_cut))), best_acc
+
+
 def type_metrics(preds: Predictions, preds_rotated: Predictions | None = None) -> dict:
     """Type shares, confident share and (given a second rotation) rotation agreement over window steps."""
     steps = window_steps(preds, predicted_windows(preds))

@@ -26,6 +26,7 @@ from idenet_infer.pairs import FEATURES
 
 VARIANTS = ("mixed", "lstm", "transformer")
 RELATIVE_FEATURES = 5  # dx, dy, dvx, dvy, distance to the other agent
+PATH_FEATURES = 10  # own and other's: way to the next meeting, gap to the other's path, the first meeting point
 
 
 @dataclass
@@ -50,11 +51,26 @@ class ModelConfig:
     # Also give each agent the other's relative position, relative velocity and their distance (after the
     # same rotation and scaling): the interaction geometry a small model would otherwise have to learn.
     relative_features: bool = False
+    # Also give each agent the geometry of the pair's paths over the whole pair (non-causal, so the trajectory
+    # predictor never reads them): how far it still has to drive to the next point where its path meets the
+    # other's, and how far it is from the other's path, both in metres clipped at path_horizon_m.
+    path_features: bool = False
+    conflict_radius_m: float = 2.0  # paths "meet" closer than this: about the sum of two cars' half widths
+    path_horizon_m: float = 50.0
+    path_horizon_s: float = 10.0
+    # Added to the when head's logit; set after training on the validation split (evaluate.fit_when_offset)
+    # so that windows read at the fixed threshold p_when > 0.5 score best there.
+    when_offset: float = 0.0
+
+    @property
+    def causal_input_size(self) -> int:
+        """Features per agent and step that depend only on that step (the trajectory predictor's input)."""
+        return self.n_features + (RELATIVE_FEATURES if self.relative_features else 0)
 
     @property
     def input_size(self) -> int:
-        """Features per agent and step after preprocessing."""
-        return self.n_features + (RELATIVE_FEATURES if self.relative_features else 0)
+        """Features per agent and step after preprocessing: the causal ones, then the path features."""
+        return self.causal_input_size + (PATH_FEATURES if self.path_features else 0)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -67,9 +83,9 @@ class ModelConfig:
 
 
 PRESETS: dict[str, ModelConfig] = {
-    # CPU budget: ~3.5 min per epoch on all five scenarios, 1 thread; the relative features raised validation
-    # when IoU@0.6 accuracy at equal epochs (models/MODEL_CARD.md)
-    "small": ModelConfig(hidden=32, heads=4, blocks=1, relative_features=True),
+    # CPU budget: a few minutes per epoch on all five scenarios, 1 thread; the relative and path features
+    # raised validation when IoU@0.6 accuracy at equal epochs (models/MODEL_CARD.md)
+    "small": ModelConfig(hidden=32, heads=4, blocks=1, relative_features=True, path_features=True),
     "paper": ModelConfig(hidden=384, heads=16, blocks=2),
 }
 
@@ -83,14 +99,15 @@ def rotate(xy: Tensor, angle: Tensor) -> Tensor:
     return torch.stack([c * x - s * y, s * x + c * y], dim=-1)
 
 
-def preprocess(raw: Tensor, cfg: ModelConfig, angle: Tensor | None = None) -> Tensor:
-    """Raw recording-frame features [B,T,2,F] -> normalised network input [B,T,2,F].
+def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None = None) -> Tensor:
+    """Raw recording-frame features [B,T,2,F] and validity [B,T] -> network input [B,T,2,cfg.input_size].
 
     Coordinate invariance subtracts the mean of the two agents' first positions (step 0 is always
     valid: padding is at the end). ``angle`` rotates positions, velocities and headings together
     (orientation invariance, training only). Then positions and velocities are scaled.
     """
     pos, vel, heading = raw[..., 0:2], raw[..., 2:4], raw[..., 4:6]
+    path = path_features(pos, vel, mask.bool(), cfg) if cfg.path_features else None  # metres: before scaling
     if cfg.coordinate_invariance:
         pos = pos - pos[:, :1].mean(dim=2, keepdim=True)
     if angle is not None:
@@ -105,7 +122,59 @@ def preprocess(raw: Tensor, cfg: ModelConfig, angle: Tensor | None = None) -> Te
     if cfg.relative_features:
         rel_pos, rel_vel = pos.flip(2) - pos, vel.flip(2) - vel  # the other agent, seen from each agent
         features += [rel_pos, rel_vel, rel_pos.norm(dim=-1, keepdim=True)]
+    if path is not None:
+        features.append(path)
     return torch.cat(features, dim=-1)
+
+
+def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> Tensor:
+    """Where the two paths meet, seen from every agent and step: [B,T,2,10], each in [0, 1].
+
+    The time-to-collision rule's geometry, from the pair's own positions ``pos`` [B,T,2,2] in metres and
+    velocities ``vel`` in m/s. For agent a at step t, in this order:
+
+    - togo: arc length from its position at t to its first position at or after t that lies within
+      ``conflict_radius_m`` of any position of the other agent (the next place its path meets the other's);
+    - gap: distance from its position at t to the other's path;
+    - to_point: straight-line distance to its own point of the paths' first meeting, the pair of positions
+      (one on each path, closer than the radius) with the least summed arc length from the pair's start;
+    - passed: 1 once it has reached that point;
+    - ttc: arc length still to drive to that point over its current speed, clipped at ``path_horizon_s``.
+
+    Lengths and times are clipped (also "none") and divided by their horizon; the last five features are
+    the other agent's. Rotation- and translation-invariant; O(T^2) per pair.
+    """
+    B, T = mask.shape
+    big = torch.finfo(pos.dtype).max
+    horizon = cfg.path_horizon_m
+    other = pos.flip(2)
+    gaps = (pos.unsqueeze(2) - other.unsqueeze(1)).norm(dim=-1)  # [B,t,u,2]: agent a at t to the other at u
+    gaps = gaps.masked_fill(~mask[:, None, :, None], big)
+    gap = gaps.amin(dim=2)  # [B,T,2]
+    step = (pos[:, 1:] - pos[:, :-1]).norm(dim=-1)
+    arc = torch.cat([torch.zeros_like(step[:, :1]), step], dim=1).cumsum(dim=1)  # [B,T,2]
+    t = torch.arange(T, device=pos.device)
+    ahead = (t.unsqueeze(0) >= t.unsqueeze(1))[None, :, :, None]  # u >= t
+    meets = ((gap < cfg.conflict_radius_m) & mask.unsqueeze(-1)).unsqueeze(1)  # [B,1,u,2]
+    next_meet = torch.where(ahead & meets, arc.unsqueeze(1), torch.full_like(arc.unsqueeze(1), big)).amin(dim=2)
+    togo = (next_meet - arc).clamp(max=horizon)
+    # first meeting: argmin over (i on agent 0's path, j on agent 1's) of arc_0(i) + arc_1(j), close pairs only
+    close = (gaps[..., 0] < cfg.conflict_radius_m) & mask.unsqueeze(2)
+    cost = torch.where(close, arc[:, :, 0].unsqueeze(2) + arc[:, :, 1].unsqueeze(1), torch.full_like(gaps[..., 0], big))
+    first = cost.view(B, T * T).argmin(dim=1)
+    found = (cost.view(B, T * T).amin(dim=1) < big).view(B, 1, 1)
+    index = torch.stack([first // T, first % T], dim=1)  # [B,2]: each agent's step at its point
+    point = pos.gather(1, index.view(B, 1, 2, 1).expand(B, 1, 2, 2))  # [B,1,2,2]
+    to_point = torch.where(found, (pos - point).norm(dim=-1).clamp(max=horizon), torch.full_like(togo, horizon))
+    passed = (found & (t.view(1, T, 1) >= index.unsqueeze(1))).to(pos.dtype)
+    way = (arc.gather(1, index.unsqueeze(1)) - arc).clamp(min=0)  # [B,T,2] arc length to the point
+    speed = vel.norm(dim=-1).clamp(min=0.1)
+    ttc = torch.where(found, (way / speed).clamp(max=cfg.path_horizon_s), torch.full_like(way, cfg.path_horizon_s))
+    own = torch.stack(
+        [togo / horizon, gap.clamp(max=horizon) / horizon, to_point / horizon, passed, ttc / cfg.path_horizon_s],
+        dim=-1,
+    )
+    return torch.cat([own, own.flip(2)], dim=-1)
 
 
 class Attention(nn.Module):
@@ -232,10 +301,10 @@ def positional_encoding(T: int, H: int, device: torch.device) -> Tensor:
 class Encoder(nn.Module):
     """Embedding plus stacked ST-Blocks: [B,T,2,F] -> [B,T,2,H]."""
 
-    def __init__(self, cfg: ModelConfig, causal: bool) -> None:
+    def __init__(self, cfg: ModelConfig, causal: bool, input_size: int) -> None:
         super().__init__()
         self.cfg = cfg
-        self.embed = nn.Linear(cfg.input_size, cfg.hidden)
+        self.embed = nn.Linear(input_size, cfg.hidden)
         self.blocks = nn.ModuleList(STBlock(cfg, causal) for _ in range(cfg.blocks))
         self.ln = nn.LayerNorm(cfg.hidden)
 
@@ -255,11 +324,11 @@ class IDENet(nn.Module):
         super().__init__()
         self.cfg = cfg
         H, C = cfg.hidden, cfg.n_types
-        self.interaction = Encoder(cfg, causal=False)  # shared interaction feature extractor
+        self.interaction = Encoder(cfg, causal=False, input_size=cfg.input_size)  # shared feature extractor
         self.when_head = mlp(H, H, 1, cfg.dropout)
         self.what_head = mlp(H, H, C, cfg.dropout)
         self.whether_head = mlp(2 * H, H, 1, cfg.dropout)
-        self.history = Encoder(cfg, causal=True)  # trajectory predictor's causal encoder
+        self.history = Encoder(cfg, causal=True, input_size=cfg.causal_input_size)  # the predictor's
         self.type_extractors = nn.ModuleList(mlp(2 * H, H, H, cfg.dropout) for _ in range(C + 1))
         self.future_head = mlp(H, H, cfg.horizon * 2, cfg.dropout)
 
@@ -267,7 +336,7 @@ class IDENet(nn.Module):
         """Whether/when/what probabilities (and the per-step pair features) for a padded batch."""
         mask = mask.bool()
         lengths = mask.sum(dim=1)
-        x = preprocess(raw, self.cfg, angle)
+        x = preprocess(raw, mask, self.cfg, angle)
         h = self.interaction(x, mask, lengths).mean(dim=2)  # [B, T, H]
         m = mask.unsqueeze(-1)
         mean_pool = (h * m).sum(1) / lengths.clamp(min=1).unsqueeze(-1)
@@ -276,7 +345,7 @@ class IDENet(nn.Module):
             "x": x,
             "features": h,
             "p_whether": torch.sigmoid(self.whether_head(torch.cat([mean_pool, max_pool], -1))).squeeze(-1),
-            "p_when": torch.sigmoid(self.when_head(h)).squeeze(-1) * mask,
+            "p_when": torch.sigmoid(self.when_head(h) + self.cfg.when_offset).squeeze(-1) * mask,
             "p_what": torch.softmax(self.what_head(h), dim=-1),
         }
 
@@ -289,7 +358,7 @@ class IDENet(nn.Module):
     def predict(self, x: Tensor, mask: Tensor, p_when: Tensor, p_what: Tensor) -> Tensor:
         """Trajectory predictor: causal in ``x``; it sees the future only through the type probabilities."""
         mask = mask.bool()
-        y = self.history(x, mask, mask.sum(dim=1))  # [B, T, 2, H]
+        y = self.history(x[..., : self.cfg.causal_input_size], mask, mask.sum(dim=1))  # [B, T, 2, H]
         B, T, A, _ = y.shape
         agent = torch.cat([y, y.mean(dim=2, keepdim=True).expand_as(y)], dim=-1)  # own state + the pair's
         p_when = p_when.unsqueeze(-1)

@@ -3,8 +3,8 @@
 Every batch is rotated by a fresh random angle per pair (orientation invariance) and, for the
 rotation-invariance loss, by a second one; the preprocessing scales are fitted on the training split
 and stored in the model config. The run directory holds ``metrics.jsonl`` (one line per epoch),
-``best.pt`` (best validation whether acc + when IoU@0.6 acc, type names set) and ``last.pt`` (for
-``resume``).
+``best.pt`` (best validation whether acc + when IoU@0.6 acc, type names set, the when head's offset
+fitted on validation) and ``last.pt`` (for ``resume``).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import torch
 
 from idenet_train.batching import bucketed_batches, lengths_of, make_batch
 from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from idenet_train.evaluate import evaluate, name_types, predict
+from idenet_train.evaluate import evaluate, fit_when_offset, name_types, predict
 from idenet_train.losses import LossWeights, total_loss
 from idenet_train.model import PRESETS, IDENet, ModelConfig
 
@@ -38,7 +38,7 @@ class TrainConfig:
 
     model: ModelConfig = field(default_factory=lambda: replace(PRESETS["small"]))
     weights: LossWeights = field(default_factory=lambda: replace(SMALL_WEIGHTS))
-    epochs: int = 5
+    epochs: int = 12
     batch_size: int = 64
     lr: float = 3e-3
     warmup_ratio: float = 0.03
@@ -230,6 +230,12 @@ def train(
         }
         save_checkpoint(out_dir / "last.pt", _checkpoint(model, cfg, data, {"val": val}, state))
     best = load_checkpoint(out_dir / "best.pt")
+    offset, _ = fit_when_offset(val_set, predict(best.model, val_set), best.config.when_offset)
+    best.model.cfg = replace(best.config, when_offset=offset)
+    best.metrics["val_before_offset"] = best.metrics["val"]
+    best.metrics["val"] = evaluate(
+        best.model, val_set, seed=cfg.seed, whether_from_when=whether_from_when, types=full_eval
+    )
     if full_eval:
         best.type_names, best.metrics["type_signature_train"] = name_types(train_set, predict(best.model, train_set))
     best.metrics["best_epoch"] = best_epoch

@@ -12,6 +12,7 @@ from cli.main import _register, app
 from idenet_train.dataset import save_samples
 from idenet_train.evaluate import (
     Predictions,
+    fit_when_offset,
     iou,
     longest_run,
     name_types,
@@ -53,6 +54,30 @@ def test_whether_and_when_accuracy_on_a_hand_made_case():
     assert m["when_mean_iou"] == pytest.approx(0.8)
     m = whether_when_metrics(samples, _preds([0.9, 0.7, 0.1], when, what), whether_from_when=True)
     assert m["whether_acc"] == 1.0  # pair 1 has no predicted window
+
+
+def test_when_offset_moves_the_cut_to_where_windows_score_best_on_validation():
+    samples = make_samples(2, seed=0, min_len=10, max_len=10)
+    samples.whether[:] = [1, 1]
+    samples.when_start[:] = [2, 3]
+    samples.when_end[:] = [7, 6]
+    what = [np.full((10, 3), 1 / 3)] * 2
+    # under-confident: inside both windows p_when is 0.3-0.4, so nothing passes 0.5
+    when = [
+        np.r_[np.full(2, 0.1), np.full(6, 0.35), np.full(2, 0.1)],
+        np.r_[np.full(3, 0.1), np.full(4, 0.4), np.full(3, 0.1)],
+    ]
+    preds = _preds([0.9, 0.9], when, what)
+    assert whether_when_metrics(samples, preds)["when_iou_acc"] == 0.0
+    offset, acc = fit_when_offset(samples, preds)
+    assert acc == 1.0
+    cut = 0.3  # of the cuts 0.15..0.3 that catch both windows, the nearest to 0.5
+    assert offset == pytest.approx(-np.log(cut / (1 - cut)))
+    shifted = 1 / (1 + np.exp(-(np.log(preds.p_when / (1 - preds.p_when)) + offset)))
+    assert whether_when_metrics(samples, Predictions(preds.p_whether, shifted, preds.p_what, preds.offsets))[
+        "when_iou_acc"
+    ] == 1.0
+    assert fit_when_offset(samples, _preds([0.9, 0.9], [w * 2 for w in when], what), 0.4)[0] == pytest.approx(0.4)
 
 
 def test_type_metrics_count_only_window_steps():

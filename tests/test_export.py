@@ -37,9 +37,11 @@ TYPES = ["noticing", "yielding", "caution"]
 RANDOM_CASES = len(BATCH_SIZES) * len(LENGTHS)
 
 
-def tiny_checkpoint(path: Path, variant: str = "mixed", dropout: float = 0.01) -> Path:
+def tiny_checkpoint(path: Path, variant: str = "mixed", dropout: float = 0.01, **inputs: bool) -> Path:
     torch.manual_seed(0)
-    cfg = ModelConfig(variant=variant, hidden=16, heads=2, blocks=1, dropout=dropout, pos_scale=20.0, vel_scale=5.0)
+    cfg = ModelConfig(
+        variant=variant, hidden=16, heads=2, blocks=1, dropout=dropout, pos_scale=20.0, vel_scale=5.0, **inputs
+    )
     metrics = {"test": {"whether_acc": 0.9}}
     ckpt = Checkpoint(IDENet(cfg).eval(), TYPES, 100, {"epochs": 3}, {"scenarios": ["FT"]}, metrics)
     save_checkpoint(path, ckpt)
@@ -92,10 +94,15 @@ def test_metadata_carries_what_inference_needs(exported: tuple[Path, Path]) -> N
     assert json.loads(props["idenet.inputs"])["raw"]["shape"] == ["batch", "time", 2, 6]
 
 
+@pytest.mark.parametrize(
+    "inputs", [{}, {"relative_features": True, "path_features": True}], ids=["paper-inputs", "small-inputs"]
+)
 @pytest.mark.parametrize("variant", ["mixed", "lstm", "transformer"])
-def test_onnxruntime_matches_torch_for_every_variant(variant: str, tmp_path: Path, scene_file: Path) -> None:
+def test_onnxruntime_matches_torch_for_every_variant(
+    variant: str, inputs: dict, tmp_path: Path, scene_file: Path
+) -> None:
     # dropout 0.5: a graph traced in training mode would be far off (and random)
-    ckpt = tiny_checkpoint(tmp_path / "m.pt", variant, dropout=0.5)
+    ckpt = tiny_checkpoint(tmp_path / "m.pt", variant, dropout=0.5, **inputs)
     report = export_checkpoint(ckpt, tmp_path / "m.onnx", recordings=[scene_file])
     assert report.parity.ok and report.parity.cases > RANDOM_CASES  # random batches plus the scene's pairs
     assert max(report.parity.max_abs_diff.values()) <= TOLERANCE

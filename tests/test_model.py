@@ -5,9 +5,14 @@ from __future__ import annotations
 import pytest
 import torch
 
-from idenet_train.model import VARIANTS, IDENet, ModelConfig, preprocess
+from idenet_train.model import VARIANTS, IDENet, ModelConfig, path_features, preprocess
 
 torch.manual_seed(0)
+
+#: The paper's inputs and the small preset's (plus relative and path features).
+INPUTS = pytest.mark.parametrize(
+    "inputs", [{}, {"relative_features": True, "path_features": True}], ids=["paper-inputs", "small-inputs"]
+)
 
 
 def _model(variant: str = "mixed", **kw) -> IDENet:
@@ -23,9 +28,10 @@ def _raw(B: int, T: int) -> torch.Tensor:
     return raw
 
 
+@INPUTS
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_outputs_have_documented_shapes_and_padded_steps_have_zero_when(variant):
-    model = _model(variant)
+def test_outputs_have_documented_shapes_and_padded_steps_have_zero_when(variant, inputs):
+    model = _model(variant, **inputs)
     mask = torch.ones(3, 9, dtype=torch.bool)
     mask[1, 6:] = False
     out = model(_raw(3, 9), mask, torch.tensor([0.1, 1.0, 2.0]))
@@ -37,9 +43,10 @@ def test_outputs_have_documented_shapes_and_padded_steps_have_zero_when(variant)
     assert out["p_when"][1, 6:].abs().max().item() == 0.0
 
 
+@INPUTS
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_swapping_agents_leaves_pair_outputs_unchanged(variant):
-    model = _model(variant)
+def test_swapping_agents_leaves_pair_outputs_unchanged(variant, inputs):
+    model = _model(variant, **inputs)
     raw, mask = _raw(2, 8), torch.ones(2, 8, dtype=torch.bool)
     a = model(raw, mask)
     b = model(raw.flip(2), mask)
@@ -48,9 +55,10 @@ def test_swapping_agents_leaves_pair_outputs_unchanged(variant):
     assert (a["future"] - b["future"].flip(2)).abs().max().item() < 1e-5  # per-agent outputs swap
 
 
+@INPUTS
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_outputs_do_not_change_when_batched_with_longer_pairs(variant):
-    model = _model(variant)
+def test_outputs_do_not_change_when_batched_with_longer_pairs(variant, inputs):
+    model = _model(variant, **inputs)
     short = _raw(1, 7)
     alone = model(short, torch.ones(1, 7, dtype=torch.bool))
     batch = torch.cat([torch.cat([short, torch.zeros(1, 13, 2, 6)], 1), _raw(1, 20)])
@@ -62,9 +70,10 @@ def test_outputs_do_not_change_when_batched_with_longer_pairs(variant):
         assert (alone[key][0] - padded[key][0, :7]).abs().max().item() < 1e-5
 
 
+@INPUTS
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_predictor_is_causal_in_its_input(variant):
-    model = _model(variant)
+def test_predictor_is_causal_in_its_input(variant, inputs):
+    model = _model(variant, **inputs)
     raw, mask = _raw(1, 12), torch.ones(1, 12, dtype=torch.bool)
     out = model(raw, mask)
     x = out["x"].clone()
@@ -74,16 +83,69 @@ def test_predictor_is_causal_in_its_input(variant):
     assert (changed[:, 8] - out["future"][:, 8]).abs().max().item() > 1e-4
 
 
+def test_predictor_never_reads_the_future_through_the_path_features():
+    model = _model(relative_features=True, path_features=True)
+    raw, mask = _raw(1, 12), torch.ones(1, 12, dtype=torch.bool)
+    later = raw.clone()
+    later[:, 8:, :, :2] = raw[:, 8:, :, :2].flip(2)  # from step 8 on the cars swap places: new meeting points
+    x, x_later = preprocess(raw, mask, model.cfg), preprocess(later, mask, model.cfg)
+    assert (x[:, :8] - x_later[:, :8]).abs().max().item() > 1e-3  # the path features did change before step 8
+    p_when, p_what = torch.full((1, 12), 0.5), torch.full((1, 12, 3), 1 / 3)
+    before, after = model.predict(x, mask, p_when, p_what), model.predict(x_later, mask, p_when, p_what)
+    assert (before[:, :8] - after[:, :8]).abs().max().item() < 1e-6
+
+
+def _crossing_at_the_origin(T: int = 21) -> torch.Tensor:
+    """Car 0 drives east along y = 0 from x = -10, car 1 north along x = 0 from y = -10, both 1 m per step."""
+    t = torch.arange(T, dtype=torch.float32)
+    raw = torch.zeros(1, T, 2, 6)
+    raw[0, :, 0, 0], raw[0, :, 1, 1] = t - 10, t - 10
+    return raw
+
+
+def test_path_features_measure_the_way_to_the_conflict_point_and_the_gap_to_the_other_path():
+    cfg = ModelConfig(path_features=True, conflict_radius_m=2.0, path_horizon_m=50.0)
+    raw = _crossing_at_the_origin()
+    raw[0, :, 0, 2], raw[0, :, 1, 3] = 2.0, 2.0  # 1 m per 0.5 s step
+    feats = path_features(raw[..., :2], raw[..., 2:4], torch.ones(1, 21, dtype=torch.bool), cfg)[0]  # [T,2,10]
+    metres = feats[:, 0, :3] * 50
+    # car 0 at x = t - 10 is |t - 10| m from car 1's path; the paths meet (< 2 m) at steps 9, 10, 11
+    assert metres[:, 1].tolist() == pytest.approx([abs(t - 10) for t in range(21)])
+    assert metres[:10, 0].tolist() == pytest.approx([9 - t for t in range(9)] + [0.0])
+    assert metres[10:12, 0].tolist() == [0.0, 0.0]
+    assert metres[12:, 0].tolist() == [50.0] * 9  # passed: no conflict ahead, clipped at the horizon
+    # first meeting: steps (9, 9), 18 m of summed way; car 0's point is (-1, 0), reached at step 9
+    assert metres[:, 2].tolist() == pytest.approx([abs(t - 9) for t in range(21)])
+    assert feats[:, 0, 3].tolist() == [0.0] * 9 + [1.0] * 12
+    assert (feats[:, 0, 4] * 10).tolist() == pytest.approx([(9 - t) / 2 for t in range(9)] + [0.0] * 12)  # 2 m/s
+    assert torch.equal(feats[:, 0, :5], feats[:, 1, 5:])  # the last five are the other car's
+    assert torch.allclose(feats[:, 0, :5], feats[:, 1, :5])  # the scene is symmetric
+
+
+def test_path_features_ignore_padded_steps():
+    cfg = ModelConfig(path_features=True)
+    raw = _crossing_at_the_origin()
+    mask = torch.ones(1, 21, dtype=torch.bool)
+    mask[0, 8:] = False  # neither car reaches the crossing inside the valid steps
+    padded = raw.clone()
+    padded[0, 8:] = 0.0
+    feats = path_features(padded[..., :2], padded[..., 2:4], mask, cfg)[0, :8]
+    assert feats[:, 0, 0].tolist() == [1.0] * 8  # no meeting point ahead
+    assert feats[:, 0, 2].tolist() == [1.0] * 8 and feats[:, 0, 3].tolist() == [0.0] * 8  # no first meeting
+    assert feats[:, 0, 4].tolist() == [1.0] * 8
+    assert feats[0, 0, 1].item() == pytest.approx(109**0.5 / 50)  # nearest valid point of car 1: (0, -3)
+
+
 def test_preprocessing_centres_on_the_first_positions_and_scales():
     cfg = ModelConfig(pos_scale=2.0, vel_scale=4.0)
     raw = torch.zeros(1, 2, 2, 6)
     raw[0, 0, 0, :2] = torch.tensor([10.0, 0.0])
     raw[0, 0, 1, :2] = torch.tensor([14.0, 0.0])
     raw[0, 1, :, 2] = 8.0
-    x = preprocess(raw, cfg)
+    x = preprocess(raw, torch.ones(1, 2, dtype=torch.bool), cfg)
     assert x[0, 0, :, 0].tolist() == [-1.0, 1.0]  # origin at 12, scaled by 2
     assert x[0, 1, :, 2].tolist() == [2.0, 2.0]
-    rotated = preprocess(raw, cfg, torch.tensor([torch.pi / 2]))
+    rotated = preprocess(raw, torch.ones(1, 2, dtype=torch.bool), cfg, torch.tensor([torch.pi / 2]))
     assert rotated[0, 0, 0, 1].item() == pytest.approx(-1.0, abs=1e-6)  # (-1, 0) -> (0, -1)
 
 
