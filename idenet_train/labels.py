@@ -9,12 +9,12 @@ each rule was read where the paper is vague, with a worked example. In short:
   a not-sure. ``l_start`` = first step of the passer's approach within ``near_m`` of the zone, ``l_end`` =
   last step of its passage through the zone.
 * Time-to-collision rule (:func:`ttc_rule`): the potential collision point of a pair is where the two
-  recorded paths, from the sample's first frame on, first come within the sum of the half widths. Each
-  car's TTC at each step is its remaining path length to that point over its current speed; the pair's
-  interval is ``min |TTC_1 - TTC_2|`` over the steps before either car reaches the point. ``l_start`` =
-  first step at which both have at most ``near_m`` of path left to the point, ``l_end`` = first step at
-  which one has reached it. Paths that already touch where one car *starts* (same-lane following) have no
-  collision point: a car that is already on the other's path is following, not crossing.
+  recorded paths, during the pair's common frames (the sample), first come within the sum of the half
+  widths. Each car's TTC at each step is its remaining path length to that point over its current speed;
+  the pair's interval is ``min |TTC_1 - TTC_2|`` over the steps before either car reaches the point.
+  ``l_start`` = first step at which both are within ``near_m`` (straight line) of their points, ``l_end``
+  = first step at which one has reached it. Paths that already touch where one car *starts* (same-lane
+  following) have no collision point: a car that is already on the other's path is following, not crossing.
 * Pairs that neither rule fires on are negatives. Where the stop rule applies to a pair, its verdict wins
   over the TTC rule: at a stop sign, TTC at constant current speed describes a braking car as if it were
   going to run the stop, whereas the stop rule observes what the car actually did.
@@ -61,6 +61,10 @@ class LabelConfig:
     ttc_positive_s: float = 3.0
     #: ... above this none (paper: 8 s); in between not sure.
     ttc_negative_s: float = 8.0
+    #: If set, the interval only counts at steps where both TTCs are at most this many seconds (a filter
+    #: against chance agreement of far, slow cars; docs/LABELS.md). None, the default, is the paper's rule:
+    #: every step before one car reaches its point counts.
+    ttc_imminent_s: float | None = None
     #: Spacing at which recorded paths are resampled to find where they meet.
     path_step_m: float = 0.5
     #: A collision point needs at least this much path ahead of each car at the sample's start; less
@@ -243,10 +247,11 @@ def ttc_rule(tracks: Tracks, pairs: Pairs, config: LabelConfig, steps: _Steps | 
     passed = has_point[p] & ((da <= 0) | (db <= 0))
     first_pass = _first_step(passed, steps, n)
     end = np.where(first_pass >= 0, first_pass, pairs.n_frames - 1)
-    # Only steps at which both cars are at most ttc_negative_s from the point: under the paper's constant
-    # speed assumption this leaves every interval below ttc_negative_s unchanged (and leaves no step for
-    # larger ones), but it drops chance coincidences of two slow cars far away (TTCs of 15 s and 14 s).
-    imminent = (ttc_a <= config.ttc_negative_s) & (ttc_b <= config.ttc_negative_s)
+    # With ttc_imminent_s, only steps at which both cars are at most that far (in time) from the point:
+    # under the paper's constant-speed assumption this leaves every interval below it unchanged, but it
+    # drops chance coincidences of two slow cars far away (TTCs of 15 s and 14 s).
+    limit = np.inf if config.ttc_imminent_s is None else config.ttc_imminent_s
+    imminent = (ttc_a <= limit) & (ttc_b <= limit)
     before = has_point[p] & (steps.step < end[p]) & imminent
     ea = np.hypot(tracks.x[steps.ra] - cp.xya[p, 0], tracks.y[steps.ra] - cp.xya[p, 1])
     eb = np.hypot(tracks.x[steps.rb] - cp.xyb[p, 0], tracks.y[steps.rb] - cp.xyb[p, 1])

@@ -133,7 +133,14 @@ def test_labelling_ft_000_is_vectorised_fast_and_sensible(data_root):
     assert elapsed <= 5.0
     assert len(samples) == 1222
     counts = {k: int((samples.whether == k).sum()) for k in (POSITIVE, NEGATIVE, NOT_SURE)}
-    assert counts == {POSITIVE: 76, NEGATIVE: 1088, NOT_SURE: 58}
+    assert counts == {POSITIVE: 100, NEGATIVE: 1071, NOT_SURE: 51}  # the paper's FT averages 99 per recording
+    filtered = label_recording(tracks, [], LabelConfig(ttc_imminent_s=8.0)).whether
+    # counting the interval only where both TTCs are <= 8 s drops far, slow coincidences
+    assert {k: int((filtered == k).sum()) for k in (POSITIVE, NEGATIVE, NOT_SURE)} == {
+        POSITIVE: 76,
+        NEGATIVE: 1088,
+        NOT_SURE: 58,
+    }
     pos = samples.whether == POSITIVE
     assert np.all((samples.when_start[pos] >= 0) & (samples.when_start[pos] <= samples.when_end[pos]))
     assert np.all(samples.when_end[pos] < np.diff(samples.offsets)[pos])
