@@ -20,9 +20,11 @@ from idenet_train.checkpoint import Checkpoint
 THRESHOLDS = {"whether": 0.5, "when": 0.5}
 #: Pairs whose closest approach exceeds this are reported not interacting without running the network.
 #: The stop rule only fires inside a stopped car's 10 m front zone, but the TTC rule has no distance
-#: bound: cars whose times to a common point differ by < 3 s can be far apart at speed. Measured on 15
-#: recordings (3 per scenario, 22,000 pairs): the farthest closest approach of the 1,516 rule-positive
-#: pairs was 51.7 m (99th percentile 38.6 m); 60 m keeps all of them with a margin.
+#: bound: cars whose times to a common point differ by < 3 s can be far apart at speed. Over the whole
+#: label cache (13,876 rule-positive pairs of all recordings, `idenet label`), the farthest closest
+#: approach of a positive pair is 45.9 m (of a not-sure pair 55.4 m); 60 m keeps all of them with a margin.
+#: Measured with: s = load_samples("cache/labels"); d = |pos_1 - pos_2| per step;
+#: np.minimum.reduceat(d, s.offsets[:-1])[s.whether == 1].max().
 PROXIMITY_M = 60.0
 
 INPUTS = {
