@@ -1,0 +1,224 @@
+"""``idenet_train.label_stats`` and ``idenet label-stats``: rule counts before balancing on a generated root.
+
+The fake root has one scenario with a stop line in its map and one without a map; every recording holds
+one scene of ``tests/scenes.py`` whose label is known by construction (``tests/test_labels.py`` checks each
+one and its window), so every count below follows from the scene list, not from running the code.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import _register, app
+from idenet_infer.tracks import load_tracks
+from idenet_train.data_root import DataError, map_path, recording_name, recordings
+from idenet_train.dataset import label_recording, load_samples
+from idenet_train.label_stats import COUNTS, label_stats, recording_label_stats, totals
+from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE
+from idenet_train.maps import load_map
+from tests import scenes
+
+pytest.importorskip("lanelet2", reason="the stop line comes from a Lanelet2 map (pip install 'idenet[train]')")
+
+STOP = "DR_USA_Intersection_SS"  # has a map with scenes.STOP_LINE
+NOMAP = "DR_USA_Roundabout_RR"  # no map: the stop rule never applies
+#: Per scenario, one scene per recording (vehicle_tracks_000, _001, ...) and its known final label.
+LAYOUT = {
+    STOP: (
+        (scenes.stop_and_pass, 5.0),  # stop rule: positive, window steps 28..57 (30 steps)
+        (scenes.rolling_stop, 0.5),  # stop rule: negative (the TTC rule alone would say positive)
+        (scenes.stop_and_pass, 2.0),  # stop rule: not sure
+        (scenes.crossing, 1.0),  # no stop (car 2 drives through the line): TTC positive, steps 59..74 (16)
+        (scenes.far_apart, None),  # negative
+    ),
+    NOMAP: (
+        (scenes.crossing, 1.0),  # TTC positive, 16 steps
+        (scenes.crossing, 5.0),  # TTC not sure
+        (scenes.following, None),  # negative (following is no crossing)
+        (scenes.far_apart, None),  # negative
+    ),
+}
+
+
+def write_stop_map(path: Path, lines: list[np.ndarray]) -> Path:
+    """A Lanelet2 map holding only ``stop_line`` line strings, given in the tracks' metric frame (the
+    lat/lon are the exact inverse of the projection ``idenet_train.maps.load_map`` applies)."""
+    import lanelet2
+    from lanelet2.core import BasicPoint3d
+    from lanelet2.projection import UtmProjector
+
+    projector = UtmProjector(lanelet2.io.Origin(0, 0))
+    nodes, ways, node_id = [], [], 1
+    for k, line in enumerate(lines):
+        refs = []
+        for x, y in line:
+            gps = projector.reverse(BasicPoint3d(float(x), float(y), 0.0))
+            nodes.append(f'<node id="{node_id}" lat="{gps.lat!r}" lon="{gps.lon!r}"/>')
+            refs.append(f'<nd ref="{node_id}"/>')
+            node_id += 1
+        ways.append(f'<way id="{1000 + k}">{"".join(refs)}<tag k="type" v="stop_line"/></way>')
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(f'<?xml version="1.0"?><osm version="0.6">{"".join(nodes + ways)}</osm>')
+    return path
+
+
+def fake_root(tmp_path: Path) -> Path:
+    root = tmp_path / "interaction"
+    for scenario, items in LAYOUT.items():
+        folder = root / "recorded_trackfiles" / scenario
+        folder.mkdir(parents=True)
+        for i, (make, arg) in enumerate(items):
+            scene = make() if arg is None else make(arg)
+            scenes.write_csv(scene, folder / f"vehicle_tracks_{i:03d}.csv{'.gz' if i % 2 else ''}")
+        scenes.write_csv(scenes.crossing(1.0), folder / "pedestrian_tracks_000.csv")  # never paired
+    write_stop_map(root / "maps" / f"{STOP}.osm", [scenes.STOP_LINE])
+    return root
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return fake_root(tmp_path_factory.mktemp("label_stats"))
+
+
+def test_the_map_puts_the_stop_line_where_the_scenes_expect_it(root):
+    (zone,) = load_map(root / "maps" / f"{STOP}.osm").stop_zones
+    np.testing.assert_allclose(zone.points, scenes.STOP_LINE, atol=1e-6)
+
+
+def test_counts_per_scenario_follow_from_the_scenes(root):
+    stop, nomap = label_stats(root)
+    assert (stop.scenario, stop.stop_lines, len(stop.recordings)) == (STOP, 1, 5)
+    assert {k: stop.total(k) for k in COUNTS} == {
+        "pairs": 5,
+        "positive": 2,
+        "negative": 2,
+        "not_sure": 1,
+        "stop_applies": 3,
+        "stop_positive": 1,
+        "stop_negative": 1,
+        "stop_not_sure": 1,
+        "ttc_positive": 1,  # the crossing; the three stop scenes are the stop rule's
+        "ttc_not_sure": 0,
+        # The TTC rule alone: all four scenes whose paths cross. At constant current speed a car braking for
+        # the stop line looks as if it would run it (why the stop rule's verdict wins where it applies).
+        "ttc_positive_all": 4,
+    }
+    assert stop.windows.tolist() == [30, 16]
+    assert stop.median_window == 23.0
+    assert stop.balanced() == {"samples": 5, "positive": 2, "negative": 2, "not_sure": 1}
+
+    assert (nomap.scenario, nomap.stop_lines, len(nomap.recordings)) == (NOMAP, None, 4)
+    assert {k: nomap.total(k) for k in COUNTS} == {
+        "pairs": 4,
+        "positive": 1,
+        "negative": 2,
+        "not_sure": 1,
+        "stop_applies": 0,
+        "stop_positive": 0,
+        "stop_negative": 0,
+        "stop_not_sure": 0,
+        "ttc_positive": 1,
+        "ttc_not_sure": 1,
+        "ttc_positive_all": 1,
+    }
+    assert nomap.median_window == 16.0
+    assert nomap.balanced() == {"samples": 3, "positive": 1, "negative": 1, "not_sure": 1}
+
+    total = totals([stop, nomap])
+    assert (total["n_recordings"], total["pairs"], total["negative"], total["median_window_steps"]) == (9, 9, 4, 16.0)
+    assert total["balanced"] == {"samples": 8, "positive": 3, "negative": 3, "not_sure": 2}
+
+
+def test_per_recording_verdicts_and_scenario_filter_by_short_name(root):
+    (stop,) = label_stats(root, ["ss"])
+    rows = {r.recording: r for r in stop.recordings}
+    assert list(rows) == [f"vehicle_tracks_{i:03d}" for i in range(5)]
+    assert (rows["vehicle_tracks_000"].stop_positive, rows["vehicle_tracks_000"].windows.tolist()) == (1, [30])
+    assert (rows["vehicle_tracks_001"].stop_negative, rows["vehicle_tracks_001"].ttc_positive_all) == (1, 1)
+    assert (rows["vehicle_tracks_001"].negative, rows["vehicle_tracks_001"].ttc_positive) == (1, 0)
+    assert rows["vehicle_tracks_002"].stop_not_sure == 1
+    assert (rows["vehicle_tracks_003"].ttc_positive, rows["vehicle_tracks_003"].stop_applies) == (1, 0)
+    assert rows["vehicle_tracks_004"].negative == 1
+    with pytest.raises(DataError, match="unknown scenario 'QQ'"):
+        label_stats(root, ["QQ"])
+
+
+def test_final_counts_are_those_of_the_labeller_on_a_recording_of_many_pairs(root):
+    # All scenes of a scenario side by side in one recording: cross-scene pairs too, whatever they are.
+    from tests.dataset_helpers import combine
+
+    cols = combine(*(make() if arg is None else make(arg) for make, arg in LAYOUT[STOP]))
+    (root.parent / "many").mkdir(exist_ok=True)
+    path = scenes.write_csv(cols, root.parent / "many" / "vehicle_tracks_000.csv")
+    tracks = load_tracks(path)
+    zones = load_map(map_path(root, STOP)).stop_zones  # type: ignore[arg-type]
+    stats = recording_label_stats(tracks, zones)
+    w = label_recording(tracks, zones).whether
+    assert stats.pairs == len(w) > 5
+    assert (stats.positive, stats.negative, stats.not_sure) == tuple(
+        int((w == k).sum()) for k in (POSITIVE, NEGATIVE, NOT_SURE)
+    )
+    assert stats.stop_applies == stats.stop_positive + stats.stop_negative + stats.stop_not_sure
+    assert stats.positive == stats.stop_positive + stats.ttc_positive
+    assert stats.not_sure == stats.stop_not_sure + stats.ttc_not_sure
+
+
+runner = CliRunner()
+_register()
+
+
+def test_command_prints_both_tables_and_writes_json_that_matches_the_label_cache(root, tmp_path):
+    out = tmp_path / "stats" / "label_stats.json"
+    result = runner.invoke(app, ["label-stats", "--data", str(root), "--json", str(out)], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    assert "Before balancing" in result.output and "Labelled samples" in result.output
+    assert "│ SS       │          5 │     5 │         2 │                 3 │      1 / 1 / 1 │" in result.output
+    assert (
+        "│ RR       │          4 │     4 │         2 │        0 (no map) │              – │     1 / 1 │"
+        in result.output
+    )
+    payload = json.loads(out.read_text())
+    by_name = {s["scenario"]: s for s in payload["scenarios"]}
+    assert by_name[STOP]["stop_positive"] == 1 and by_name[STOP]["median_window_steps"] == 23.0
+    assert by_name[NOMAP]["stop_lines"] is None
+    assert [r["recording"] for r in by_name[NOMAP]["recordings"]] == [
+        recording_name(p) for p in recordings(root, NOMAP)
+    ]
+    assert payload["total"]["balanced"]["samples"] == 8
+
+    # What `idenet label` caches is what label-stats says balancing keeps (any seed).
+    cache = tmp_path / "cache"
+    assert runner.invoke(app, ["label", "--data", str(root), "--out", str(cache), "--seed", "5"]).exit_code == 0
+    for name, s in by_name.items():
+        w = load_samples(cache, scenarios=[name]).whether
+        kept = {"samples": len(w), "positive": int((w == 1).sum()), "negative": int((w == 0).sum())}
+        assert kept == {k: s["balanced"][k] for k in kept}
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["--data", "{tmp}/missing"],
+            "error: INTERACTION data root {tmp}/missing (from --data) has no recorded_trackfiles/",
+        ),
+        (["--scenario", "QQ"], "error: unknown scenario 'QQ'"),
+        (["--json", "{tmp}"], "error: --json {tmp} is a folder; give a file name"),
+    ],
+)
+def test_command_bad_input_is_one_error_line_and_exit_2(root, tmp_path, args, message):
+    args = [a.format(tmp=tmp_path) for a in args]
+    if "--data" not in args:
+        args += ["--data", str(root)]
+    result = runner.invoke(app, ["label-stats", *args])
+    assert result.exit_code == 2
+    assert message.format(tmp=tmp_path) in result.output
+    assert result.output.strip().splitlines() == [result.output.strip()]  # one line, no progress bar
+    assert result.output.startswith("error: ")
+    assert "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
