@@ -41,7 +41,12 @@ def evaluate(
     except (ValueError, DataError, FileNotFoundError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
-    result = {"checkpoint": str(checkpoint), "scenarios": names, "type_names": ckpt.type_names}
+    result = {
+        "checkpoint": str(checkpoint),
+        "scenarios": names,
+        "type_names": ckpt.type_names,
+        "when_offset": ckpt.config.when_offset,
+    }
     for name, samples in sets.items():
         metrics = run_evaluation(ckpt.model, samples, seed=seed)
         metrics["type_shares_named"] = named_shares(metrics, ckpt.type_names)
@@ -58,6 +63,7 @@ def format_report(result: dict, split: str) -> str:
         f"{split}: {m['n_labelled']} labelled pairs, {m['n_positive']} positives",
         f"  whether accuracy          {_f(m['whether_acc'])}",
         f"  when IoU@0.6 accuracy     {_f(m['when_iou_acc'])}   (mean IoU {_f(m['when_mean_iou'])})",
+        f"    window = longest run of p_when > 0.5; when logit offset {result['when_offset']:+.3f} (from validation)",
         f"  confident window steps    {_f(m['confident_share'])}   (top type prob > 0.9)",
         f"  rotation agreement        {_f(m['rotation_agreement'])}",
         "  type shares over window steps (train / " + split + "):",

@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import _register, app
+from idenet_train.checkpoint import load_checkpoint
 from idenet_train.dataset import save_samples
 from idenet_train.evaluate import (
     Predictions,
@@ -132,6 +133,8 @@ def test_train_then_evaluate_commands_write_checkpoint_and_json(cache, tmp_path)
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert set(metrics["test"]["type_shares_named"]) == {"Noticing", "Yielding", "Caution"}
     assert 0.0 <= metrics["test"]["whether_acc"] <= 1.0
+    assert metrics["when_offset"] == load_checkpoint(out / "best.pt").config.when_offset
+    assert "longest run of p_when > 0.5" in result.output
 
 
 @pytest.mark.parametrize(

@@ -8,6 +8,7 @@ import torch
 
 from idenet_train.batching import bucketed_batches, crop_start, make_batch
 from idenet_train.checkpoint import load_checkpoint
+from idenet_train.evaluate import fit_when_offset, predict
 from idenet_train.model import ModelConfig
 from idenet_train.train import TrainConfig, fit_normalization, lr_factor, preset, train
 from tests.synthetic_samples import make_samples
@@ -38,6 +39,15 @@ def test_run_folder_has_log_best_and_last_checkpoints(two_epochs):
     assert len(lines) == 2
     assert (out / "last.pt").is_file()
     assert sorted(result.best.type_names) == ["Caution", "Noticing", "Yielding"]
+
+
+def test_best_checkpoint_carries_the_when_offset_fitted_on_validation(two_epochs, data):
+    _, result = two_epochs
+    val = data[1]
+    offset, acc = fit_when_offset(val, predict(result.best.model, val), result.best.config.when_offset)
+    assert offset == pytest.approx(result.best.config.when_offset)  # already at the best cut: refitting keeps it
+    assert result.best.metrics["val"]["when_iou_acc"] == pytest.approx(acc)
+    assert acc >= result.best.metrics["val_before_offset"]["when_iou_acc"]
 
 
 def test_checkpoint_round_trip_gives_identical_outputs(two_epochs, data):
