@@ -104,7 +104,9 @@ def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None
 
     Coordinate invariance subtracts the mean of the two agents' first positions (step 0 is always
     valid: padding is at the end). ``angle`` rotates positions, velocities and headings together
-    (orientation invariance, training only). Then positions and velocities are scaled.
+    (orientation invariance, training only). Then positions and velocities are scaled, and the optional
+    relative features and the path features (:func:`path_features`, measured in metres on the raw
+    positions, which no rotation or shift changes) are appended.
     """
     pos, vel, heading = raw[..., 0:2], raw[..., 2:4], raw[..., 4:6]
     path = path_features(pos, vel, mask.bool(), cfg) if cfg.path_features else None  # metres: before scaling
