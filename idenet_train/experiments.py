@@ -210,6 +210,12 @@ def _paper_pair(p: tuple[float | None, float | None] | None) -> str:
     return "n/a" if p is None else f"{_f(p[0])} / {_f(p[1])}"
 
 
+def _extra_inputs(model: dict) -> str:
+    """The small preset's inputs beyond the paper's, as the report names them."""
+    extra = [name for key, name in (("relative_features", "relative"), ("path_features", "path")) if model.get(key)]
+    return f"; {' and '.join(extra)} features" if extra else ""
+
+
 def render(r: dict) -> str:
     """The report: header with command/budget/wall time, then the four tables with the paper's numbers."""
     S = r["scenarios"]
@@ -226,7 +232,8 @@ def render(r: dict) -> str:
         f"{b['max_val']} validation pairs, and is tested on "
         f"{tested} "
         f"(seeded subsample, the same for every block). Model: the `small` preset "
-        f"(hidden {m['hidden']}, {m['heads']} heads, {m['blocks']} ST-Block), lr {r['base_config']['lr']}, "
+        f"(hidden {m['hidden']}, {m['heads']} heads, {m['blocks']} ST-Block{_extra_inputs(m)}), "
+        f"lr {r['base_config']['lr']}, "
         f"batch {r['base_config']['batch_size']}, training crops of {r['base_config']['max_len']} steps; "
         "one thread per run on the shared 2-core CPU box. "
         f"The paper trains 250 epochs on all pairs with hidden 384 and 2 blocks. {len(r['runs'])} runs, wall time "
