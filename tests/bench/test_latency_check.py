@@ -21,7 +21,7 @@ from tests.bench.inference_models import Models, build_models, pair_100_steps
 ROUNDS = 60
 WARMUP = 10
 ATTEMPTS = 3
-#: Generous: measured ~1 ms on 2 cores (docs/BENCHMARKS.md); 50x that means something broke.
+#: Generous: measured 2-3 ms on 2 cores with the path-feature model (docs/BENCHMARKS.md); 50 ms means something broke.
 ABSOLUTE_BOUND_S = 0.05
 
 
