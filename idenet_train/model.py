@@ -129,6 +129,10 @@ def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None
     return torch.cat(features, dim=-1)
 
 
+#: Added to a length (m) to exclude it from a minimum; far above any path length in a recording.
+_EXCLUDED = 1e6
+
+
 def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> Tensor:
     """Where the two paths meet, seen from every agent and step: [B,T,2,10], each in [0, 1].
 
@@ -147,24 +151,26 @@ def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> T
     the other agent's. Rotation- and translation-invariant; O(T^2) per pair.
     """
     B, T = mask.shape
-    big = torch.finfo(pos.dtype).max
     horizon = cfg.path_horizon_m
-    other = pos.flip(2)
-    gaps = (pos.unsqueeze(2) - other.unsqueeze(1)).norm(dim=-1)  # [B,t,u,2]: agent a at t to the other at u
-    gaps = gaps.masked_fill(~mask[:, None, :, None], big)
-    gap = gaps.amin(dim=2)  # [B,T,2]
+    # Exclusions are added as a large penalty rather than selected with where(): fewer [B,T,T] operations.
+    invalid = (~mask).to(pos.dtype) * _EXCLUDED
+    # [B,t,u]: car 0 at t to car 1 at u, squared; per coordinate, so that every broadcast is [B,T,1] - [B,1,T]
+    x, y = pos[..., 0], pos[..., 1]  # [B,T,2]
+    d2 = (x[:, :, 0:1] - x[:, None, :, 1]).square() + (y[:, :, 0:1] - y[:, None, :, 1]).square()
+    d2 = d2 + invalid.unsqueeze(2) + invalid.unsqueeze(1)
+    gap = torch.stack([d2.amin(dim=2), d2.amin(dim=1)], dim=-1).sqrt()  # [B,T,2]: each car to the other's path
     step = (pos[:, 1:] - pos[:, :-1]).norm(dim=-1)
     arc = torch.cat([torch.zeros_like(step[:, :1]), step], dim=1).cumsum(dim=1)  # [B,T,2]
     t = torch.arange(T, device=pos.device)
-    ahead = (t.unsqueeze(0) >= t.unsqueeze(1))[None, :, :, None]  # u >= t
-    meets = ((gap < cfg.conflict_radius_m) & mask.unsqueeze(-1)).unsqueeze(1)  # [B,1,u,2]
-    next_meet = torch.where(ahead & meets, arc.unsqueeze(1), torch.full_like(arc.unsqueeze(1), big)).amin(dim=2)
+    behind = (t.unsqueeze(0) < t.unsqueeze(1)).to(pos.dtype) * _EXCLUDED  # [t,u]: u before t
+    meet_arc = arc + (gap >= cfg.conflict_radius_m).to(pos.dtype) * _EXCLUDED + invalid.unsqueeze(-1)
+    next_meet = (meet_arc.transpose(1, 2).unsqueeze(2) + behind).amin(dim=3).transpose(1, 2)  # [B,2,t,u] -> [B,T,2]
     togo = (next_meet - arc).clamp(max=horizon)
-    # first meeting: argmin over (i on agent 0's path, j on agent 1's) of arc_0(i) + arc_1(j), close pairs only
-    close = (gaps[..., 0] < cfg.conflict_radius_m) & mask.unsqueeze(2)
-    cost = torch.where(close, arc[:, :, 0].unsqueeze(2) + arc[:, :, 1].unsqueeze(1), torch.full_like(gaps[..., 0], big))
-    first = cost.view(B, T * T).argmin(dim=1)
-    found = (cost.view(B, T * T).amin(dim=1) < big).view(B, 1, 1)
+    # first meeting: argmin over (i on car 0's path, j on car 1's) of arc_0(i) + arc_1(j), close pairs only
+    far = (d2 >= cfg.conflict_radius_m**2).to(pos.dtype) * _EXCLUDED
+    cost = (arc[:, :, 0].unsqueeze(2) + arc[:, :, 1].unsqueeze(1) + far).view(B, T * T)
+    first = cost.argmin(dim=1)
+    found = (cost.amin(dim=1) < _EXCLUDED).view(B, 1, 1)
     index = torch.stack([first // T, first % T], dim=1)  # [B,2]: each agent's step at its point
     point = pos.gather(1, index.view(B, 1, 2, 1).expand(B, 1, 2, 2))  # [B,1,2,2]
     to_point = torch.where(found, (pos - point).norm(dim=-1).clamp(max=horizon), torch.full_like(togo, horizon))
