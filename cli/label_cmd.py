@@ -20,6 +20,16 @@ if TYPE_CHECKING:
     from idenet_train.label_stats import ScenarioLabelStats
 
 
+#: The dataset root and scenario options that both commands read.
+DataRootOption = Annotated[
+    Path | None, typer.Option("--data", help="Dataset root (default: $IDENET_DATA, else ../shared/interaction).")
+]
+ScenarioOption = Annotated[
+    list[str] | None,
+    typer.Option("--scenario", help="Scenario, short (FT) or full name; repeatable. Default: all."),
+]
+
+
 def register(app: typer.Typer) -> None:
     app.command("label")(label)
     app.command("label-stats")(label_stats)
@@ -27,13 +37,8 @@ def register(app: typer.Typer) -> None:
 
 def label(
     out: Annotated[Path, typer.Option("--out", help="Cache folder; samples go to OUT/<scenario>/<recording>.npz.")],
-    data: Annotated[
-        Path | None, typer.Option("--data", help="Dataset root (default: $IDENET_DATA, else ../shared/interaction).")
-    ] = None,
-    scenario: Annotated[
-        list[str] | None,
-        typer.Option("--scenario", help="Scenario, short (FT) or full name; repeatable. Default: all."),
-    ] = None,
+    data: DataRootOption = None,
+    scenario: ScenarioOption = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the per-scenario negative subsampling.")] = 0,
 ) -> None:
     """Build the rule-labelled, balanced pair samples of the paper and cache them."""
@@ -107,13 +112,8 @@ def stats_table(stats: list[tuple[str, int, int, int, int]]) -> object:
 
 
 def label_stats(
-    data: Annotated[
-        Path | None, typer.Option("--data", help="Dataset root (default: $IDENET_DATA, else ../shared/interaction).")
-    ] = None,
-    scenario: Annotated[
-        list[str] | None,
-        typer.Option("--scenario", help="Scenario, short (FT) or full name; repeatable. Default: all."),
-    ] = None,
+    data: DataRootOption = None,
+    scenario: ScenarioOption = None,
     json_out: Annotated[
         Path | None, typer.Option("--json", help="Also write the numbers (per scenario and recording) to this file.")
     ] = None,
