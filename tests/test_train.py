@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -59,6 +61,18 @@ def test_checkpoint_round_trip_gives_identical_outputs(two_epochs, data):
     a, b = result.best.model.tag(batch.raw, batch.mask), loaded.model.tag(batch.raw, batch.mask)
     assert torch.equal(a["p_what"], b["p_what"])
     assert loaded.train_config["epochs"] == 2
+
+
+def test_the_small_presets_inputs_train_and_round_trip(data, tmp_path):
+    cfg = replace(TINY, model=replace(TINY.model, relative_features=True, path_features=True))
+    result = train(*data, cfg, tmp_path, progress=False)
+    first, second = (h["train"]["loss"] for h in result.history)
+    assert second < first
+    loaded = load_checkpoint(tmp_path / "best.pt")
+    assert loaded.config.path_features and loaded.config.input_size == result.best.config.input_size
+    batch = make_batch(data[1], np.arange(4))
+    a, b = result.best.model.tag(batch.raw, batch.mask), loaded.model.tag(batch.raw, batch.mask)
+    assert torch.equal(a["p_when"], b["p_when"])
 
 
 def test_same_seed_gives_the_same_weights(data, tmp_path, two_epochs):
