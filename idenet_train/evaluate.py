@@ -81,8 +81,14 @@ def iou(a: tuple[int, int], b: tuple[int, int]) -> float:
     return max(inter, 0) / union
 
 
-def predicted_windows(preds: Predictions) -> list[tuple[int, int]]:
-    return [longest_run(preds.p_when[preds.steps(i)] > 0.5) for i in range(len(preds.p_whether))]
+def predicted_windows(preds: Predictions, cut: float = 0.5) -> list[tuple[int, int]]:
+    return [longest_run(preds.p_when[preds.steps(i)] > cut) for i in range(len(preds.p_whether))]
+
+
+def positive_ious(samples, windows: list[tuple[int, int]]) -> np.ndarray:
+    """IoU of each positive pair's predicted window with its labelled one (pairs with a labelled window)."""
+    positives = np.flatnonzero((samples.whether == 1) & (samples.when_start >= 0))
+    return np.array([iou(windows[i], (int(samples.when_start[i]), int(samples.when_end[i]))) for i in positives])
 
 
 def window_steps(preds: Predictions, windows: list[tuple[int, int]]) -> np.ndarray:
@@ -101,14 +107,13 @@ def whether_when_metrics(samples, preds: Predictions, whether_from_when: bool = 
     labelled = samples.whether != -100
     decided = np.array([s >= 0 for s, _ in windows]) if whether_from_when else preds.p_whether > 0.5
     whether_acc = float((decided[labelled] == (samples.whether[labelled] == 1)).mean()) if labelled.any() else None
-    positives = np.flatnonzero((samples.whether == 1) & (samples.when_start >= 0))
-    ious = np.array([iou(windows[i], (int(samples.when_start[i]), int(samples.when_end[i]))) for i in positives])
+    ious = positive_ious(samples, windows)
     return {
         "whether_acc": whether_acc,
         "when_iou_acc": float((ious > IOU_THRESHOLD).mean()) if len(ious) else None,
         "when_mean_iou": float(ious.mean()) if len(ious) else None,
         "n_labelled": int(labelled.sum()),
-        "n_positive": len(positives),
+        "n_positive": len(ious),
     }
 
 
@@ -119,14 +124,11 @@ def fit_when_offset(samples, preds: Predictions, offset: float = 0.0) -> tuple[f
     that cut to ``q`` on these probabilities is the same as adding ``-logit(q)`` to the logit, so the
     search runs over cuts q in 0.05..0.95 (ties: the cut nearest 0.5, which leaves the model as it is).
     """
-    positives = np.flatnonzero((samples.whether == 1) & (samples.when_start >= 0))
-    if not len(positives):
+    if not ((samples.whether == 1) & (samples.when_start >= 0)).any():
         return offset, float("nan")
-    labels = [(int(samples.when_start[i]), int(samples.when_end[i])) for i in positives]
     best_cut, best_acc = 0.5, -1.0
     for cut in sorted(np.round(np.arange(0.05, 0.951, 0.05), 2), key=lambda q: abs(q - 0.5)):
-        ious = [iou(longest_run(preds.p_when[preds.steps(i)] > cut), w) for i, w in zip(positives, labels, strict=True)]
-        acc = float((np.array(ious) > IOU_THRESHOLD).mean())
+        acc = float((positive_ious(samples, predicted_windows(preds, cut)) > IOU_THRESHOLD).mean())
         if acc > best_acc:
             best_cut, best_acc = float(cut), acc
     return offset - float(np.log(best_cut / (1 - best_cut))), best_acc
