@@ -60,22 +60,18 @@ def build_cache(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from idenet_infer.tracks import load_tracks
-    from idenet_train.data_root import map_path, recordings, resolve_root, resolve_scenario, scenarios
+    from idenet_train.data_root import map_path, scenario_recordings
     from idenet_train.dataset import Samples, balance, label_recording, save_samples
     from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE, LabelConfig
     from idenet_train.maps import load_map
 
-    root = resolve_root(data)
-    names = [resolve_scenario(root, s) for s in scenario_names] if scenario_names else scenarios(root)
-    if not names:
-        raise DataError(f"no scenarios with recordings under {root / 'recorded_trackfiles'}")
+    root, files = scenario_recordings(data, scenario_names)
     config = LabelConfig()
-    files = {name: recordings(root, name) for name in names}
     stats = []
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console) as progress:  # type: ignore[arg-type]
         task = progress.add_task("labelling", total=sum(len(f) for f in files.values()))
-        for name in names:
+        for name in files:
             mp = map_path(root, name)
             zones = load_map(mp).stop_zones if mp is not None else ()
             parts = []

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -50,6 +51,18 @@ def resolve_scenario(root: Path, name: str) -> str:
     if len(matches) == 1:
         return matches[0]
     raise DataError(f"unknown scenario {name!r} under {root}; known: {', '.join(short_name(s) for s in known)}")
+
+
+def scenario_recordings(
+    data: str | os.PathLike | None, names: Sequence[str] | None
+) -> tuple[Path, dict[str, list[Path]]]:
+    """The root (as :func:`resolve_root`) and, per scenario (the named ones, full or short, else all), its
+    recordings: the selection that ``idenet label`` and ``idenet label-stats`` both work on."""
+    root = resolve_root(data)
+    chosen = [resolve_scenario(root, s) for s in names] if names else scenarios(root)
+    if not chosen:
+        raise DataError(f"no scenarios with recordings under {root / 'recorded_trackfiles'}")
+    return root, {name: recordings(root, name) for name in dict.fromkeys(chosen)}
 
 
 def short_name(scenario: str) -> str:

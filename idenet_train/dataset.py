@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_infer.pairs import agent_features, co_present_pairs
+from idenet_infer.pairs import agent_features
 from idenet_infer.tracks import Tracks
 from idenet_train.data_root import recording_name
-from idenet_train.labels import NEGATIVE, POSITIVE, LabelConfig, combine, pair_steps, stop_rule, ttc_rule
+from idenet_train.labels import NEGATIVE, POSITIVE, LabelConfig, label_pairs
 from idenet_train.maps import StopZone
 from idenet_train.splits import split_of
 
@@ -112,11 +112,8 @@ def label_recording(
     ``scenario``/``recording`` default to the names in the track file's path
     (``.../<scenario>/vehicle_tracks_NNN.csv.gz``).
     """
-    config = config or LabelConfig()
-    min_frames = max(1, round(config.min_overlap_s * 1000 / tracks.frame_interval_ms))
-    pairs = co_present_pairs(tracks, min_frames)
-    steps = pair_steps(tracks, pairs)
-    labels = combine(ttc_rule(tracks, pairs, config, steps), stop_rule(tracks, pairs, stop_zones, config))
+    rules = label_pairs(tracks, stop_zones, config or LabelConfig())
+    pairs, steps, labels = rules.pairs, rules.steps, rules.combined
     ids = np.array(tracks.ids, dtype=str)
     n = len(pairs)
     return Samples(

@@ -4,9 +4,8 @@
 many pairs a scenario has, how many negatives balancing throws away, how often the stop-sign rule decides
 a pair and what the TTC rule contributes are just as much part of the data description (``docs/DATA.md``),
 and every figure we report has to come from a command anyone can rerun. This module computes them with
-the very functions the labeller uses (:func:`idenet_infer.pairs.co_present_pairs`,
-:func:`idenet_train.labels.ttc_rule`, :func:`~idenet_train.labels.stop_rule`,
-:func:`~idenet_train.labels.combine`, the map's stop zones), so a rule change shows up here and in the cache
+the very function the labeller uses (:func:`idenet_train.labels.label_pairs`: the co-present pairs, both
+rules and their combination, with the map's stop zones), so a rule change shows up here and in the cache
 alike; no rule is re-implemented. It skips what only the cache needs (the features) and keeps only counts
 and window lengths of each recording once it is labelled.
 
@@ -23,18 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_infer.pairs import co_present_pairs
 from idenet_infer.tracks import Tracks, load_tracks
-from idenet_train.data_root import (
-    DataError,
-    map_path,
-    recording_name,
-    recordings,
-    resolve_root,
-    resolve_scenario,
-    scenarios,
-)
-from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE, LabelConfig, combine, pair_steps, stop_rule, ttc_rule
+from idenet_train.data_root import map_path, recording_name, scenario_recordings
+from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE, LabelConfig, label_pairs
 from idenet_train.maps import StopZone, load_map
 
 
@@ -120,18 +110,12 @@ COUNTS = (
 def recording_label_stats(
     tracks: Tracks, stop_zones: Sequence[StopZone], config: LabelConfig | None = None, *, recording: str | None = None
 ) -> RecordingLabelStats:
-    """Rule counts of one recording, labelled exactly as :func:`idenet_train.dataset.label_recording` does.
-
-    The pairs, the two rules and their combination are the labeller's own functions; only the per-rule
-    verdicts, which ``label_recording`` folds into one label, are kept apart here.
+    """Rule counts of one recording, from the same :func:`~idenet_train.labels.label_pairs` as
+    :func:`idenet_train.dataset.label_recording`; only the per-rule verdicts, which ``label_recording``
+    folds into one label, are kept apart here.
     """
-    config = config or LabelConfig()
-    # The minimum overlap in frames, as label_recording computes it (tests check the counts agree).
-    min_frames = max(1, round(config.min_overlap_s * 1000 / tracks.frame_interval_ms))
-    pairs = co_present_pairs(tracks, min_frames)
-    ttc = ttc_rule(tracks, pairs, config, pair_steps(tracks, pairs))
-    stop = stop_rule(tracks, pairs, stop_zones, config)
-    final = combine(ttc, stop)
+    rules = label_pairs(tracks, stop_zones, config or LabelConfig())
+    pairs, ttc, stop, final = rules.pairs, rules.ttc, rules.stop, rules.combined
     applies = stop.applies
     sw, tw, w = stop.labels.whether, ttc.whether, final.whether
     pos = w == POSITIVE
@@ -173,11 +157,7 @@ def label_stats(
     :class:`~idenet_infer.tracks.TrackFileError` / ``OSError`` for an unreadable track file or map.
     """
     config = config or LabelConfig()
-    root = resolve_root(data)
-    names = [resolve_scenario(root, s) for s in scenario_names] if scenario_names else scenarios(root)
-    if not names:
-        raise DataError(f"no scenarios with recordings under {root / 'recorded_trackfiles'}")
-    files = {name: recordings(root, name) for name in dict.fromkeys(names)}
+    root, files = scenario_recordings(data, scenario_names)
     total, done = sum(len(f) for f in files.values()), 0
     out = []
     for name, paths in files.items():

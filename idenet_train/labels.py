@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idenet_infer.pairs import Pairs, rows_at
+from idenet_infer.pairs import Pairs, co_present_pairs, rows_at
 from idenet_infer.tracks import Tracks
 from idenet_train.maps import StopZone, distance_to_stop_line, front_zone
 
@@ -397,3 +397,25 @@ def combine(ttc: RuleLabels, stop: StopLabels) -> RuleLabels:
         start=np.where(use, stop.labels.start, ttc.start).astype(np.int32),
         end=np.where(use, stop.labels.end, ttc.end).astype(np.int32),
     )
+
+
+@dataclass(frozen=True)
+class RecordingLabels:
+    """Every co-present vehicle pair of one recording, each rule's verdicts and the combined label."""
+
+    pairs: Pairs
+    steps: _Steps
+    ttc: RuleLabels
+    stop: StopLabels
+    combined: RuleLabels
+
+
+def label_pairs(tracks: Tracks, stop_zones: Sequence[StopZone], config: LabelConfig) -> RecordingLabels:
+    """Both rules on the pairs sharing at least ``config.min_overlap_s``: what the dataset and the label
+    statistics are both built from."""
+    min_frames = max(1, round(config.min_overlap_s * 1000 / tracks.frame_interval_ms))
+    pairs = co_present_pairs(tracks, min_frames)
+    steps = pair_steps(tracks, pairs)
+    ttc = ttc_rule(tracks, pairs, config, steps)
+    stop = stop_rule(tracks, pairs, stop_zones, config)
+    return RecordingLabels(pairs, steps, ttc, stop, combine(ttc, stop))
