@@ -26,7 +26,9 @@ from idenet_infer.pairs import FEATURES
 
 VARIANTS = ("mixed", "lstm", "transformer")
 RELATIVE_FEATURES = 5  # dx, dy, dvx, dvy, distance to the other agent
+AHEAD_FEATURES = 2  # the other agent ahead of and left of this one, along this one's heading
 PATH_FEATURES = 10  # own and other's: way to the next meeting, gap to the other's path, the first meeting point
+WINDOW_FEATURES = 2  # the pair's: TTC interval, inside the TTC rule's window
 
 
 @dataclass
@@ -51,6 +53,9 @@ class ModelConfig:
     # Also give each agent the other's relative position, relative velocity and their distance (after the
     # same rotation and scaling): the interaction geometry a small model would otherwise have to learn.
     relative_features: bool = False
+    # Also give each agent the other's position in its own heading frame (ahead, left), scaled like positions:
+    # a waiting car's front zone (the stop rule, docs/LABELS.md rule 1) is a fixed box in that frame.
+    ahead_features: bool = False
     # Also give each agent the geometry of the pair's paths over the whole pair (non-causal, so the trajectory
     # predictor never reads them): how far it still has to drive to the next point where its path meets the
     # other's, and how far it is from the other's path, both in metres clipped at path_horizon_m.
@@ -58,6 +63,12 @@ class ModelConfig:
     conflict_radius_m: float = 2.0  # paths "meet" closer than this: about the sum of two cars' half widths
     path_horizon_m: float = 50.0
     path_horizon_s: float = 10.0
+    # Also give both agents the time-to-collision rule's reading of that geometry (needs path_features): the
+    # pair's TTC interval at every step and whether the step lies in the rule's window (docs/LABELS.md, rule 2),
+    # with the rule's distances. The network still decides which pairs and windows count.
+    window_features: bool = False
+    window_near_m: float = 20.0  # the rule's near_m
+    window_min_approach_m: float = 3.0  # the rule's min_approach_m: less means following, not crossing
     # Added to the when head's logit; set after training on the validation split (evaluate.fit_when_offset)
     # so that windows read at the fixed threshold p_when > 0.5 score best there.
     when_offset: float = 0.0
@@ -65,18 +76,25 @@ class ModelConfig:
     @property
     def causal_input_size(self) -> int:
         """Features per agent and step that depend only on that step (the trajectory predictor's input)."""
-        return self.n_features + (RELATIVE_FEATURES if self.relative_features else 0)
+        return (
+            self.n_features
+            + (RELATIVE_FEATURES if self.relative_features else 0)
+            + (AHEAD_FEATURES if self.ahead_features else 0)
+        )
 
     @property
     def input_size(self) -> int:
         """Features per agent and step after preprocessing: the causal ones, then the path features."""
-        return self.causal_input_size + (PATH_FEATURES if self.path_features else 0)
+        path = (PATH_FEATURES + (WINDOW_FEATURES if self.window_features else 0)) if self.path_features else 0
+        return self.causal_input_size + path
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.variant!r}; choose one of {', '.join(VARIANTS)}")
         if self.hidden % self.heads:
             raise ValueError(f"hidden ({self.hidden}) must be divisible by heads ({self.heads})")
+        if self.window_features and not self.path_features:
+            raise ValueError("window_features needs path_features")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -85,9 +103,31 @@ class ModelConfig:
 PRESETS: dict[str, ModelConfig] = {
     # CPU budget: a few minutes per epoch on all five scenarios, 1 thread; the relative and path features
     # raised validation when IoU@0.6 accuracy at equal epochs (models/MODEL_CARD.md)
-    "small": ModelConfig(hidden=32, heads=4, blocks=1, relative_features=True, path_features=True),
+    "small": ModelConfig(
+        hidden=32,
+        heads=4,
+        blocks=1,
+        relative_features=True,
+        ahead_features=True,
+        path_features=True,
+        window_features=True,
+    ),
     "paper": ModelConfig(hidden=384, heads=16, blocks=2),
 }
+
+
+#: The inputs beyond the paper's raw features, by config flag, with the names reports give them.
+EXTRA_INPUTS = {
+    "relative_features": "relative",
+    "ahead_features": "ahead",
+    "path_features": "path",
+    "window_features": "window",
+}
+
+
+def extra_inputs(cfg: ModelConfig) -> dict[str, bool]:
+    """The extra-input flags of ``cfg`` (to build another config with the same inputs)."""
+    return {flag: getattr(cfg, flag) for flag in EXTRA_INPUTS}
 
 
 def rotate(xy: Tensor, angle: Tensor) -> Tensor:
@@ -124,6 +164,10 @@ def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None
     if cfg.relative_features:
         rel_pos, rel_vel = pos.flip(2) - pos, vel.flip(2) - vel  # the other agent, seen from each agent
         features += [rel_pos, rel_vel, rel_pos.norm(dim=-1, keepdim=True)]
+    if cfg.ahead_features:
+        rel_pos, (c, s) = pos.flip(2) - pos, heading.unbind(-1)
+        ahead, left = rel_pos[..., 0] * c + rel_pos[..., 1] * s, rel_pos[..., 1] * c - rel_pos[..., 0] * s
+        features.append(torch.stack([ahead, left], dim=-1))
     if path is not None:
         features.append(path)
     return torch.cat(features, dim=-1)
@@ -134,7 +178,8 @@ _EXCLUDED = 1e6
 
 
 def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> Tensor:
-    """Where the two paths meet, seen from every agent and step: [B,T,2,10], each in [0, 1].
+    """Where the two paths meet, seen from every agent and step: [B,T,2,10] (12 with ``window_features``),
+    each in [0, 1].
 
     The time-to-collision rule's geometry, from the pair's own positions ``pos`` [B,T,2,2] in metres and
     velocities ``vel`` in m/s. For agent a at step t, in this order:
@@ -148,7 +193,8 @@ def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> T
     - ttc: arc length still to drive to that point over its current speed, clipped at ``path_horizon_s``.
 
     Lengths and times are clipped (also "none") and divided by their horizon; the last five features are
-    the other agent's. Rotation- and translation-invariant; O(T^2) per pair.
+    the other agent's. With ``cfg.window_features`` two features of the pair follow (:func:`ttc_window`).
+    Rotation- and translation-invariant; O(T^2) per pair.
     """
     B, T = mask.shape
     horizon = cfg.path_horizon_m
@@ -182,7 +228,47 @@ def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> T
         [togo / horizon, gap.clamp(max=horizon) / horizon, to_point / horizon, passed, ttc / cfg.path_horizon_s],
         dim=-1,
     )
-    return torch.cat([own, own.flip(2)], dim=-1)
+    features = [own, own.flip(2)]
+    if cfg.window_features:
+        crossing = found.view(B, 1) & (arc.gather(1, index.unsqueeze(1)) >= cfg.window_min_approach_m).all(dim=-1)
+        pair = ttc_window(to_point, passed, way, speed, mask, crossing, cfg)  # [B,T,2]
+        features.append(pair.unsqueeze(2).expand(B, T, 2, WINDOW_FEATURES))
+    return torch.cat(features, dim=-1)
+
+
+def ttc_window(
+    to_point: Tensor, passed: Tensor, way: Tensor, speed: Tensor, mask: Tensor, crossing: Tensor, cfg: ModelConfig
+) -> Tensor:
+    """The time-to-collision rule (docs/LABELS.md, rule 2) on the first meeting point: [B,T,2] per step, the
+    pair's TTC interval (clipped at ``path_horizon_s``, divided by it; 1 once a car has reached its point)
+    and 1 inside the rule's window, else 0.
+
+    ``to_point`` [B,T,2] is each car's distance to its point (m), ``passed`` whether it has reached it,
+    ``way`` the arc length still to drive there, ``speed`` m/s, ``crossing`` [B,1] whether the pair has a
+    point that both cars approach from at least ``window_min_approach_m`` away. The window runs from the
+    first step at which both are within ``window_near_m`` of their points (else the step of the smallest
+    interval) to the first step at which one has reached it (else the last valid step).
+    """
+    T = mask.shape[1]
+    t = torch.arange(T, device=mask.device).view(1, T)
+    valid = mask.to(way.dtype)
+    reached = passed.amax(dim=-1) * valid  # [B,T]
+    last = (mask.sum(dim=1, keepdim=True) - 1).clamp(min=0)
+    end = torch.where(reached.amax(dim=1, keepdim=True) > 0, reached.argmax(dim=1, keepdim=True), last)
+    before = (crossing & mask & (t < end)).to(way.dtype)
+    near = (to_point <= cfg.window_near_m).all(dim=-1).to(way.dtype) * before
+    slow = (speed <= 0.1).any(dim=-1).to(way.dtype)  # a standing car never arrives: no interval
+    interval = (way[..., 0] / speed[..., 0] - way[..., 1] / speed[..., 1]).abs() + slow * _EXCLUDED
+    acute = (interval + (1 - before) * _EXCLUDED).argmin(dim=1, keepdim=True)
+    start = torch.where(
+        near.amax(dim=1, keepdim=True) > 0,
+        near.argmax(dim=1, keepdim=True),
+        torch.where(before.amax(dim=1, keepdim=True) > 0, acute, end),
+    )
+    window = (crossing & mask & (t >= start) & (t <= end)).to(way.dtype)
+    horizon = cfg.path_horizon_s
+    interval = torch.where(before > 0, interval.clamp(max=horizon), torch.full_like(interval, horizon)) / horizon
+    return torch.stack([interval, window], dim=-1)
 
 
 class Attention(nn.Module):

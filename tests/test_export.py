@@ -28,7 +28,7 @@ from export.pipeline import ExportError, export_checkpoint, real_recordings  # n
 from export.quantize import agreement  # noqa: E402
 from idenet_infer import DEFAULT_MODEL, ModelInfo, Tagger  # noqa: E402
 from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
-from idenet_train.model import IDENet, ModelConfig  # noqa: E402
+from idenet_train.model import PRESETS, IDENet, ModelConfig, extra_inputs  # noqa: E402
 from tests import scenes  # noqa: E402
 from tests.dataset_helpers import combine  # noqa: E402
 
@@ -94,9 +94,7 @@ def test_metadata_carries_what_inference_needs(exported: tuple[Path, Path]) -> N
     assert json.loads(props["idenet.inputs"])["raw"]["shape"] == ["batch", "time", 2, 6]
 
 
-@pytest.mark.parametrize(
-    "inputs", [{}, {"relative_features": True, "path_features": True}], ids=["paper-inputs", "small-inputs"]
-)
+@pytest.mark.parametrize("inputs", [{}, extra_inputs(PRESETS["small"])], ids=["paper-inputs", "small-inputs"])
 @pytest.mark.parametrize("variant", ["mixed", "lstm", "transformer"])
 def test_onnxruntime_matches_torch_for_every_variant(
     variant: str, inputs: dict, tmp_path: Path, scene_file: Path

@@ -5,14 +5,12 @@ from __future__ import annotations
 import pytest
 import torch
 
-from idenet_train.model import VARIANTS, IDENet, ModelConfig, path_features, preprocess
+from idenet_train.model import PRESETS, VARIANTS, IDENet, ModelConfig, extra_inputs, path_features, preprocess
 
 torch.manual_seed(0)
 
-#: The paper's inputs and the small preset's (plus relative and path features).
-INPUTS = pytest.mark.parametrize(
-    "inputs", [{}, {"relative_features": True, "path_features": True}], ids=["paper-inputs", "small-inputs"]
-)
+#: The paper's inputs and the small preset's (its extra inputs: model.EXTRA_INPUTS).
+INPUTS = pytest.mark.parametrize("inputs", [{}, extra_inputs(PRESETS["small"])], ids=["paper-inputs", "small-inputs"])
 
 
 def _model(variant: str = "mixed", **kw) -> IDENet:
@@ -84,7 +82,7 @@ def test_predictor_is_causal_in_its_input(variant, inputs):
 
 
 def test_predictor_never_reads_the_future_through_the_path_features():
-    model = _model(relative_features=True, path_features=True)
+    model = _model(**extra_inputs(PRESETS["small"]))
     raw, mask = _raw(1, 12), torch.ones(1, 12, dtype=torch.bool)
     later = raw.clone()
     later[:, 8:, :, :2] = raw[:, 8:, :, :2].flip(2)  # from step 8 on the cars swap places: new meeting points
@@ -120,6 +118,39 @@ def test_path_features_measure_the_way_to_the_conflict_point_and_the_gap_to_the_
     assert (feats[:, 0, 4] * 10).tolist() == pytest.approx([(9 - t) / 2 for t in range(9)] + [0.0] * 12)  # 2 m/s
     assert torch.equal(feats[:, 0, :5], feats[:, 1, 5:])  # the last five are the other car's
     assert torch.allclose(feats[:, 0, :5], feats[:, 1, :5])  # the scene is symmetric
+
+
+def test_window_features_read_the_ttc_rule_off_the_first_meeting_point():
+    cfg = ModelConfig(path_features=True, window_features=True, window_near_m=5.0)
+    raw = _crossing_at_the_origin()
+    raw[0, :, 1, 1] -= 2  # car 1 two steps later: points (-1, 0) at step 9 and (0, -1) at step 11
+    raw[0, :, 0, 2], raw[0, :, 1, 3] = 2.0, 2.0
+    feats = path_features(raw[..., :2], raw[..., 2:4], torch.ones(1, 21, dtype=torch.bool), cfg)[0]  # [T,2,12]
+    interval, window = feats[:, 0, 10] * 10, feats[:, 0, 11]
+    # TTCs (9 - t) / 2 and (11 - t) / 2 s: 1 s apart until car 0 reaches its point at step 9 (then "none")
+    assert interval.tolist() == pytest.approx([1.0] * 9 + [10.0] * 12)
+    # both within 5 m of their points from step 6 (car 1: 11 - t <= 5); car 0 reaches its point at step 9
+    assert window.tolist() == [0.0] * 6 + [1.0] * 4 + [0.0] * 11
+    assert torch.equal(feats[:, 0, 10:], feats[:, 1, 10:])  # one value for the pair
+
+
+def test_window_features_fall_back_to_the_smallest_interval_and_skip_following():
+    cfg = ModelConfig(path_features=True, window_features=True, window_near_m=1.0)
+    raw = _crossing_at_the_origin()
+    raw[0, :, 1, 1] -= 2
+    raw[0, :, 0, 2] = 2.0
+    raw[0, :, 1, 3] = torch.linspace(1.0, 6.0, 21)  # car 1 speeds up: the interval shrinks to step 7, then grows
+    feats = path_features(raw[..., :2], raw[..., 2:4], torch.ones(1, 21, dtype=torch.bool), cfg)[0]
+    interval = (raw[0, :9, 0, 0] + 1).abs() / 2 - (raw[0, :9, 1, 1] + 1).abs() / raw[0, :9, 1, 3]
+    acute = int(interval.abs().argmin())
+    assert acute == 7
+    # never both within 1 m before car 0 arrives: the window starts at the step of the smallest interval
+    assert feats[:, 0, 11].tolist() == [0.0] * acute + [1.0] * (10 - acute) + [0.0] * 11
+    following = torch.zeros(1, 21, 2, 6)
+    following[0, :, 0, 0], following[0, :, 1, 0] = torch.arange(21.0), torch.arange(21.0) - 5  # 5 m behind
+    following[0, :, :, 2] = 1.0
+    feats = path_features(following[..., :2], following[..., 2:4], torch.ones(1, 21, dtype=torch.bool), cfg)[0]
+    assert feats[:, :, 11].sum().item() == 0.0  # car 1 is already on car 0's path: no crossing, no window
 
 
 def test_path_features_ignore_padded_steps():

@@ -11,7 +11,7 @@ import torch
 from idenet_train.batching import bucketed_batches, crop_start, make_batch
 from idenet_train.checkpoint import load_checkpoint
 from idenet_train.evaluate import fit_when_offset, predict
-from idenet_train.model import ModelConfig
+from idenet_train.model import PRESETS, ModelConfig, extra_inputs
 from idenet_train.train import TrainConfig, fit_normalization, lr_factor, preset, train
 from tests.synthetic_samples import make_samples
 
@@ -64,12 +64,13 @@ def test_checkpoint_round_trip_gives_identical_outputs(two_epochs, data):
 
 
 def test_the_small_presets_inputs_train_and_round_trip(data, tmp_path):
-    cfg = replace(TINY, model=replace(TINY.model, relative_features=True, path_features=True))
+    cfg = replace(TINY, model=replace(TINY.model, **extra_inputs(PRESETS["small"])))
     result = train(*data, cfg, tmp_path, progress=False)
     first, second = (h["train"]["loss"] for h in result.history)
     assert second < first
     loaded = load_checkpoint(tmp_path / "best.pt")
-    assert loaded.config.path_features and loaded.config.input_size == result.best.config.input_size
+    assert extra_inputs(loaded.config) == extra_inputs(PRESETS["small"])
+    assert loaded.config.input_size == result.best.config.input_size
     batch = make_batch(data[1], np.arange(4))
     a, b = result.best.model.tag(batch.raw, batch.mask), loaded.model.tag(batch.raw, batch.mask)
     assert torch.equal(a["p_when"], b["p_when"])
@@ -78,8 +79,7 @@ def test_the_small_presets_inputs_train_and_round_trip(data, tmp_path):
 def test_same_seed_gives_the_same_weights(data, tmp_path, two_epochs):
     _, first = two_epochs
     again = train(*data, TINY, tmp_path, progress=False)
-    for (name, p), q in zip(first.best.model.state_dict().items(), again.best.model.state_dict().values(),
-                            strict=True):
+    for (name, p), q in zip(first.best.model.state_dict().items(), again.best.model.state_dict().values(), strict=True):
         assert torch.equal(p, q), name
 
 

@@ -28,11 +28,11 @@ def test_bench_paper_size_cpu_per_recording(benchmark, data_root: Path, tmp_path
     from export.onnx_export import to_onnx, write_atomic
     from idenet_infer import Tagger, load_tracks
     from idenet_train.checkpoint import Checkpoint, load_checkpoint
-    from idenet_train.model import PRESETS, IDENet
+    from idenet_train.model import PRESETS, IDENet, extra_inputs
 
     shipped = load_checkpoint(checkpoint_path())
     paper = PRESETS["paper"]
-    shape = {name: getattr(paper, name) for name in ("hidden", "heads", "blocks", "relative_features", "path_features")}
+    shape = {name: getattr(paper, name) for name in ("hidden", "heads", "blocks")} | extra_inputs(paper)
     config = dataclasses.replace(shipped.config, **shape)
     graph = write_atomic(to_onnx(Checkpoint(IDENet(config).eval(), shipped.type_names)), tmp_path / "paper.onnx")
     tracks = load_tracks(data_root / "recorded_trackfiles" / RECORDING)
