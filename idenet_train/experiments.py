@@ -4,7 +4,9 @@
 2. preprocessing ablation (zscore, no random rotation, no coordinate invariance): on FT for the three
    settings with the mixed block, and on all scenarios for the three blocks;
 3. multi-task ablation (whether only, when only, whether+when, all) on all scenarios, with best epoch;
-4. type shares train vs test and the confident-step share of the full mixed model on all scenarios.
+4. type shares train vs test and the confident-step share of the full mixed model on all scenarios;
+5. input ablation: the base model without each of its inputs beyond the paper's (``model.EXTRA_INPUTS``)
+   and with none of them, mixed block on all scenarios.
 
 Budget: every run trains ``epochs`` epochs on at most ``max_train`` randomly chosen training pairs
 (seeded), selects its epoch on at most ``max_val`` validation pairs, and is tested on the test split
@@ -15,6 +17,7 @@ on the other scenarios; Finetune = the Transfer model trained further on the sce
 from __future__ import annotations
 
 import json
+import re
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -26,6 +29,7 @@ from idenet_train.data_root import short_name
 from idenet_train.dataset import Samples, load_samples
 from idenet_train.evaluate import evaluate, named_shares
 from idenet_train.losses import LossWeights
+from idenet_train.model import EXTRA_INPUTS
 from idenet_train.train import TrainConfig, preset, train
 
 VARIANTS = ("lstm", "transformer", "mixed")
@@ -68,8 +72,20 @@ TASKS = {  # multi-task ablation: loss weights kept on (paper defaults), the res
     "when only": ("when",),
     "whether+when": ("whether", "when"),
 }
-PAPER_TASKS = {"whether only": (0.893, None, 264), "when only": (0.181, 0.843, 279),
-               "whether+when": (0.898, 0.867, 263), "all": (0.909, 0.878, 291)}
+PAPER_TASKS = {
+    "whether only": (0.893, None, 264),
+    "when only": (0.181, 0.843, 279),
+    "whether+when": (0.898, 0.867, 263),
+    "all": (0.909, 0.878, 291),
+}
+#: Input ablation: the extra inputs each run turns off (a run is skipped when the base has none of them on).
+INPUT_ABLATIONS = {
+    "without window": ("window_features",),
+    "without path (and window)": ("path_features", "window_features"),
+    "without ahead": ("ahead_features",),
+    "without relative": ("relative_features",),
+    "the paper's inputs": tuple(EXTRA_INPUTS),
+}
 PAPER_TYPE_SHARES = {"train": (0.469, 0.208, 0.322), "test": (0.452, 0.229, 0.322)}
 
 
@@ -104,37 +120,65 @@ class Runner:
     def __init__(self, cache: Path, base: TrainConfig, budget: Budget, work: Path, log: Callable[[str], None]):
         self.base, self.budget, self.work, self.log = base, budget, work, log
         self.scenarios = sorted(p.name for p in cache.iterdir() if p.is_dir() and any(p.glob("*.npz")))
-        self.data = {s: {split: load_samples(cache, [s], split) for split in ("train", "val", "test")}
-                     for s in self.scenarios}
+        self.data = {
+            s: {split: load_samples(cache, [s], split) for split in ("train", "val", "test")} for s in self.scenarios
+        }
         self.runs: list[dict] = []
 
     def split(self, scenarios: list[str], split: str, cap: int | None) -> Samples:
         samples = Samples.concat([self.data[s][split] for s in scenarios])
         return samples if cap is None else _subsample(samples, cap, self.budget.seed)
 
-    def run(self, name: str, cfg: TrainConfig, train_on: list[str], test_on: list[str], init=None,
-            whether_from_when: bool = False, full: bool = False) -> dict:
+    def run(
+        self,
+        name: str,
+        cfg: TrainConfig,
+        train_on: list[str],
+        test_on: list[str],
+        init=None,
+        whether_from_when: bool = False,
+        full: bool = False,
+    ) -> dict:
         t0 = time.perf_counter()
         cfg = replace(cfg, epochs=self.budget.epochs, seed=self.budget.seed)
         result = train(
-            self.split(train_on, "train", self.budget.max_train), self.split(train_on, "val", self.budget.max_val),
-            cfg, self.work / name, progress=False, init=init, whether_from_when=whether_from_when, full_eval=full,
+            self.split(train_on, "train", self.budget.max_train),
+            self.split(train_on, "val", self.budget.max_val),
+            cfg,
+            self.work / name,
+            progress=False,
+            init=init,
+            whether_from_when=whether_from_when,
+            full_eval=full,
         )
         model = result.best.model
         test_set = self.split(test_on, "test", self.budget.max_test)
         test = evaluate(model, test_set, whether_from_when=whether_from_when, types=full)
-        record = {"name": name, "best_epoch": result.best_epoch, "seconds": round(time.perf_counter() - t0, 1),
-                  "test": test, "model": model, "type_names": result.best.type_names}
+        record = {
+            "name": name,
+            "best_epoch": result.best_epoch,
+            "seconds": round(time.perf_counter() - t0, 1),
+            "test": test,
+            "model": model,
+            "type_names": result.best.type_names,
+        }
         if full:
             record["train_types"] = evaluate(model, self.split(train_on, "train", self.budget.max_train))
         self.runs.append({k: v for k, v in record.items() if k != "model"})
-        self.log(f"{name}: whether {_f(test['whether_acc'])} when {_f(test['when_iou_acc'])} "
-                 f"(epoch {result.best_epoch}, {record['seconds']:.0f} s)")
+        self.log(
+            f"{name}: whether {_f(test['whether_acc'])} when {_f(test['when_iou_acc'])} "
+            f"(epoch {result.best_epoch}, {record['seconds']:.0f} s)"
+        )
         return record
 
 
 def run_experiments(
-    cache: Path, out: Path, budget: Budget, command: str, work: Path, log: Callable[[str], None] = print,
+    cache: Path,
+    out: Path,
+    budget: Budget,
+    command: str,
+    work: Path,
+    log: Callable[[str], None] = print,
     base: TrainConfig | None = None,
 ) -> dict:
     """Run everything, write the Markdown report to ``out`` (and the raw numbers beside it as JSON).
@@ -154,7 +198,8 @@ def run_experiments(
             transfer = runner.run(f"{variant}-transfer-{short_name(s)}", cfg, others, [s])
             grid[variant][s]["Transfer"] = transfer["test"]
             grid[variant][s]["Finetune"] = runner.run(
-                f"{variant}-finetune-{short_name(s)}", cfg, [s], [s], init=transfer["model"])["test"]
+                f"{variant}-finetune-{short_name(s)}", cfg, [s], [s], init=transfer["model"]
+            )["test"]
     ft = next((s for s in S if short_name(s) == "FT"), S[0])
     mixed = replace(base, model=replace(base.model, variant="mixed"))
     ablation_ft: dict = {setting: {"ours": grid["mixed"][ft][setting]} for setting in SETTINGS}
@@ -177,9 +222,21 @@ def run_experiments(
     tasks: dict = {"all": {**full_run["test"], "best_epoch": full_run["best_epoch"]}}
     for task, kept in TASKS.items():
         weights = LossWeights(**{k: (v if k in kept else 0.0) for k, v in LossWeights().to_dict().items()})
-        record = runner.run(f"all-tasks-{task.replace(' ', '_').replace('+', '_')}", replace(mixed, weights=weights),
-                            S, S, whether_from_when=task == "when only")
+        record = runner.run(
+            f"all-tasks-{task.replace(' ', '_').replace('+', '_')}",
+            replace(mixed, weights=weights),
+            S,
+            S,
+            whether_from_when=task == "when only",
+        )
         tasks[task] = {**record["test"], "best_epoch": record["best_epoch"]}
+    inputs: dict = {"all": {**full_run["test"], "best_epoch": full_run["best_epoch"]}}
+    for name, flags in INPUT_ABLATIONS.items():
+        if not any(getattr(mixed.model, f) for f in flags):
+            continue
+        cfg = replace(mixed, model=replace(mixed.model, **dict.fromkeys(flags, False)))
+        record = runner.run(f"all-inputs-{'_'.join(re.findall(r'[a-z]+', name))}", cfg, S, S)
+        inputs[name] = {**record["test"], "best_epoch": record["best_epoch"]}
     types = {
         "names": full_run["type_names"],
         "train": named_shares(full_run["train_types"], full_run["type_names"]),
@@ -187,11 +244,21 @@ def run_experiments(
         "confident_share": full_run["test"]["confident_share"],
         "rotation_agreement": full_run["test"]["rotation_agreement"],
     }
-    results = {"command": command, "budget": asdict(budget), "base_config": base.to_dict(),
-               "scenarios": S, "wall_seconds": round(time.perf_counter() - t0, 1), "grid": grid,
-               "ablation_ft": ablation_ft, "ablation_all": ablation_all, "tasks": tasks, "types": types,
-               "runs": runner.runs,
-               "counts": {s: {k: len(v) for k, v in runner.data[s].items()} for s in S}}
+    results = {
+        "command": command,
+        "budget": asdict(budget),
+        "base_config": base.to_dict(),
+        "scenarios": S,
+        "wall_seconds": round(time.perf_counter() - t0, 1),
+        "grid": grid,
+        "ablation_ft": ablation_ft,
+        "ablation_all": ablation_all,
+        "tasks": tasks,
+        "inputs": inputs,
+        "types": types,
+        "runs": runner.runs,
+        "counts": {s: {k: len(v) for k, v in runner.data[s].items()} for s in S},
+    }
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(render(results))
     out.with_suffix(".json").write_text(json.dumps(results, indent=1, default=float) + "\n")
@@ -212,8 +279,8 @@ def _paper_pair(p: tuple[float | None, float | None] | None) -> str:
 
 def _extra_inputs(model: dict) -> str:
     """The small preset's inputs beyond the paper's, as the report names them."""
-    extra = [name for key, name in (("relative_features", "relative"), ("path_features", "path")) if model.get(key)]
-    return f"; {' and '.join(extra)} features" if extra else ""
+    extra = [name for key, name in EXTRA_INPUTS.items() if model.get(key)]
+    return f"; {', '.join(extra)} features" if extra else ""
 
 
 def render(r: dict) -> str:
@@ -273,32 +340,68 @@ def render(r: dict) -> str:
         row = r["ablation_ft"][setting]
         cells = [f"{_pair(row[c])} ({_paper_pair(PAPER_ABLATION_FT_MIXED[setting][i])})" for i, c in enumerate(cols)]
         lines.append(f"| {setting} | " + " | ".join(cells) + " |")
-    lines += ["", "On all scenarios (ours / paper):", "",
-              "| Block | " + " | ".join(ABLATION_TITLES[c] for c in cols) + " |", "|---|" + "---|" * len(cols)]
+    lines += [
+        "",
+        "On all scenarios (ours / paper):",
+        "",
+        "| Block | " + " | ".join(ABLATION_TITLES[c] for c in cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
     for v in VARIANTS:
         row = r["ablation_all"][v]
         cells = [f"{_pair(row[c])} ({_paper_pair(PAPER_ABLATION_ALL[v][i])})" for i, c in enumerate(cols)]
         lines.append(f"| {v} | " + " | ".join(cells) + " |")
-    lines += ["", "## 3. Multi-task ablation (all scenarios, mixed)", "",
-              "With *when* only, a pair counts as interacting when its predicted window exists (as in the paper).",
-              "", "| Tasks | Whether acc | When acc | Best epoch | Paper whether / when / best epoch (of ~300) |",
-              "|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## 3. Multi-task ablation (all scenarios, mixed)",
+        "",
+        "With *when* only, a pair counts as interacting when its predicted window exists (as in the paper).",
+        "",
+        "| Tasks | Whether acc | When acc | Best epoch | Paper whether / when / best epoch (of ~300) |",
+        "|---|---|---|---|---|",
+    ]
     for task in (*TASKS, "all"):
         t, p = r["tasks"][task], PAPER_TASKS[task]
         when = "-" if task == "whether only" else _f(t["when_iou_acc"])
-        lines.append(f"| {task} | {_f(t['whether_acc'])} | {when} | {t['best_epoch']} of {b['epochs']} | "
-                     f"{_f(p[0])} / {_f(p[1])} / {p[2]} |")
+        lines.append(
+            f"| {task} | {_f(t['whether_acc'])} | {when} | {t['best_epoch']} of {b['epochs']} | "
+            f"{_f(p[0])} / {_f(p[1])} / {p[2]} |"
+        )
     ty = r["types"]
     names = list(ty["train"])
-    lines += ["", "## 4. Types: shares over predicted-window steps and confidence (all scenarios, mixed)", "",
-              "Types are named by their signature on the training pairs (Yielding: smallest mean distance; Caution: "
-              "smallest mean relative speed of the rest; Noticing: the remaining one).", "",
-              "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    lines += [
+        "",
+        "## 4. Types: shares over predicted-window steps and confidence (all scenarios, mixed)",
+        "",
+        "Types are named by their signature on the training pairs (Yielding: smallest mean distance; Caution: "
+        "smallest mean relative speed of the rest; Noticing: the remaining one).",
+        "",
+        "| | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
     lines.append("| Train | " + " | ".join(_f(ty["train"][n]) for n in names) + " |")
     lines.append("| Test | " + " | ".join(_f(ty["test"][n]) for n in names) + " |")
     paper = dict(zip(("Noticing", "Yielding", "Caution"), zip(*PAPER_TYPE_SHARES.values(), strict=True), strict=True))
-    lines.append("| Paper train / test | " + " | ".join(
-        f"{paper[n][0]:.3f} / {paper[n][1]:.3f}" if n in paper else "n/a" for n in names) + " |")
-    lines += ["", f"Window steps with top type probability > 0.9: {_f(ty['confident_share'])} (paper: > 0.995). "
-              f"Per-step type agreement under two random rotations: {_f(ty['rotation_agreement'])}.", ""]
+    lines.append(
+        "| Paper train / test | "
+        + " | ".join(f"{paper[n][0]:.3f} / {paper[n][1]:.3f}" if n in paper else "n/a" for n in names)
+        + " |"
+    )
+    lines += [
+        "",
+        f"Window steps with top type probability > 0.9: {_f(ty['confident_share'])} (paper: > 0.995). "
+        f"Per-step type agreement under two random rotations: {_f(ty['rotation_agreement'])}.",
+        "",
+        "## 5. Input ablation (all scenarios, mixed)",
+        "",
+        f"The base model's inputs beyond the paper's{_extra_inputs(m) or ': none'}; each row turns some off.",
+        "",
+        "| Inputs | Whether acc | When acc | Best epoch |",
+        "|---|---|---|---|",
+    ]
+    for name, t in r["inputs"].items():
+        lines.append(
+            f"| {name} | {_f(t['whether_acc'])} | {_f(t['when_iou_acc'])} | {t['best_epoch']} of {b['epochs']} |"
+        )
+    lines.append("")
     return "\n".join(lines)

@@ -15,18 +15,42 @@ def test_experiments_write_every_table_with_paper_numbers(tmp_path):
     cache = tmp_path / "labels"
     for scenario, seed in (("DR_USA_Roundabout_FT", 0), ("DR_USA_Intersection_MA", 10)):
         for k, recording in enumerate(("vehicle_tracks_000", "vehicle_tracks_001", "vehicle_tracks_002")):
-            save_samples(make_samples(8, seed=seed + k, min_len=10, max_len=16, scenario=scenario,
-                                      recording=recording), cache / scenario / f"{recording}.npz")
-    base = TrainConfig(model=ModelConfig(hidden=8, heads=2, blocks=1), batch_size=8, max_len=None)
+            save_samples(
+                make_samples(8, seed=seed + k, min_len=10, max_len=16, scenario=scenario, recording=recording),
+                cache / scenario / f"{recording}.npz",
+            )
+    model = ModelConfig(hidden=8, heads=2, blocks=1, relative_features=True, path_features=True, window_features=True)
+    base = TrainConfig(model=model, batch_size=8, max_len=None)
     out = tmp_path / "RESULTS.md"
-    results = run_experiments(cache, out, Budget(epochs=1, max_train=8, max_val=4), "idenet experiments (test)",
-                              tmp_path / "work", log=lambda _: None, base=base)
+    results = run_experiments(
+        cache,
+        out,
+        Budget(epochs=1, max_train=8, max_val=4),
+        "idenet experiments (test)",
+        tmp_path / "work",
+        log=lambda _: None,
+        base=base,
+    )
     text = out.read_text()
-    for heading in ("## 1. ST-Block comparison", "## 2. Preprocessing ablation", "## 3. Multi-task ablation",
-                    "## 4. Types"):
+    for heading in (
+        "## 1. ST-Block comparison",
+        "## 2. Preprocessing ablation",
+        "## 3. Multi-task ablation",
+        "## 4. Types",
+        "## 5. Input ablation",
+    ):
         assert heading in text
     assert "0.878 / 0.909" in text  # the paper's mixed Finetune FT cell
     assert "| mixed | Finetune |" in text
-    # 3 blocks x 2 scenarios x 3 settings + 9 FT ablations + 12 all-scenario runs + 3 task ablations
-    assert len(results["runs"]) == 18 + 9 + 12 + 3
+    # the base has no ahead features, so that input ablation is skipped
+    assert list(results["inputs"]) == [
+        "all",
+        "without window",
+        "without path (and window)",
+        "without relative",
+        "the paper's inputs",
+    ]
+    assert "| the paper's inputs |" in text and "relative, path, window features" in text
+    # 3 blocks x 2 scenarios x 3 settings + 9 FT ablations + 12 all-scenario runs + 3 task + 4 input ablations
+    assert len(results["runs"]) == 18 + 9 + 12 + 3 + 4
     assert json.loads(out.with_suffix(".json").read_text())["budget"]["epochs"] == 1
