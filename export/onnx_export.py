@@ -19,6 +19,7 @@ from torch import Tensor, nn
 
 from export.metadata import build_metadata
 from idenet_infer.model_info import INPUT_NAMES, OUTPUT_NAMES
+from idenet_infer.pairs import FEATURES
 from idenet_train.checkpoint import Checkpoint
 from idenet_train.model import IDENet
 
@@ -44,7 +45,7 @@ def to_onnx(ckpt: Checkpoint, quantization: str = "none") -> onnx.ModelProto:
     # the wrapper is in: eval() on the wrapper itself, or dropout is baked into the graph.
     was_training = ckpt.model.training
     graph = TagGraph(ckpt.model).eval()
-    raw = torch.zeros(2, 16, 2, ckpt.config.n_features)
+    raw = torch.zeros(2, 16, 2, len(FEATURES))
     mask = torch.ones(2, 16, dtype=torch.bool)
     buffer = io.BytesIO()
     with torch.no_grad(), warnings.catch_warnings():

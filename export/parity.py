@@ -47,7 +47,8 @@ def random_batch(rng: np.random.Generator, batch: int, length: int) -> tuple[np.
     vel = speed[..., None] * np.stack([np.cos(heading), np.sin(heading)], -1)
     start = rng.uniform(-1000, 1000, (batch, 1, 1, 2)) + rng.uniform(-30, 30, (batch, 1, 2, 2))
     pos = start + np.cumsum(vel * 0.1, axis=1)
-    raw = np.concatenate([pos, vel, np.cos(heading)[..., None], np.sin(heading)[..., None]], -1)
+    width = np.broadcast_to(rng.uniform(1.6, 2.2, (batch, 1, 2, 1)), (batch, length, 2, 1))
+    raw = np.concatenate([pos, vel, np.cos(heading)[..., None], np.sin(heading)[..., None], width], -1)
     mask = np.arange(length)[None, :] < lengths[:, None]
     return raw.astype(np.float32), mask
 

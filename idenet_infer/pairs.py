@@ -14,8 +14,11 @@ import numpy as np
 
 from idenet_infer.tracks import Tracks
 
-#: Raw per-agent, per-frame features the network reads, in this order.
-FEATURES = ("x", "y", "vx", "vy", "cos_psi", "sin_psi")
+#: Raw per-agent, per-frame features the network reads, in this order (width in metres: the TTC rule's
+#: paths meet closer than the sum of the two half widths).
+FEATURES = ("x", "y", "vx", "vy", "cos_psi", "sin_psi", "width")
+#: A car's width where the track file has none (the pedestrian files, or a user's table without the column).
+DEFAULT_WIDTH_M = 1.8
 
 
 @dataclass(frozen=True)
@@ -77,8 +80,9 @@ def rows_at(tracks: Tracks, track: np.ndarray, frame: np.ndarray) -> np.ndarray:
 
 def agent_features(tracks: Tracks, rows: np.ndarray) -> np.ndarray:
     """Raw features (:data:`FEATURES`) of the given rows, float32 ``[..., len(FEATURES)]``."""
-    psi = tracks.psi_rad[rows]
-    cols = (tracks.x[rows], tracks.y[rows], tracks.vx[rows], tracks.vy[rows], np.cos(psi), np.sin(psi))
+    psi, width = tracks.psi_rad[rows], tracks.width[rows]
+    width = np.where(np.isfinite(width), width, DEFAULT_WIDTH_M)
+    cols = (tracks.x[rows], tracks.y[rows], tracks.vx[rows], tracks.vy[rows], np.cos(psi), np.sin(psi), width)
     return np.stack(cols, axis=-1).astype(np.float32)
 
 

@@ -15,7 +15,7 @@ import torch
 
 from idenet_train.model import IDENet, ModelConfig
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: raw features gained the width (idenet_infer.pairs.FEATURES)
 
 
 @dataclass

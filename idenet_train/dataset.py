@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_infer.pairs import agent_features
+from idenet_infer.pairs import FEATURES, agent_features
 from idenet_infer.tracks import Tracks
 from idenet_train.data_root import recording_name
 from idenet_train.labels import NEGATIVE, POSITIVE, LabelConfig, label_pairs
@@ -27,7 +27,7 @@ from idenet_train.splits import split_of
 class Samples:
     """N labelled pairs; S = total steps over all pairs."""
 
-    features: np.ndarray  # float32 [S, 2, 6] raw features (idenet_infer.pairs.FEATURES), recording coordinates
+    features: np.ndarray  # float32 [S, 2, F] raw features (idenet_infer.pairs.FEATURES), recording coordinates
     offsets: np.ndarray  # int64 [N+1]; pair i is features[offsets[i]:offsets[i+1]]
     whether: np.ndarray  # int8 [N]: 1, 0 or -100 (not sure)
     when_start: np.ndarray  # int32 [N], step inside the pair (0-based), -1 when no window
@@ -46,7 +46,7 @@ class Samples:
         return np.diff(self.offsets)
 
     def pair(self, i: int) -> np.ndarray:
-        """Features [T, 2, 6] of pair ``i``."""
+        """Features [T, 2, F] of pair ``i``."""
         return self.features[self.offsets[i] : self.offsets[i + 1]]
 
     def subset(self, idx: np.ndarray | Sequence[int]) -> Samples:
@@ -83,7 +83,7 @@ class Samples:
 
 def empty_samples() -> Samples:
     return Samples(
-        features=np.zeros((0, 2, 6), np.float32),
+        features=np.zeros((0, 2, len(FEATURES)), np.float32),
         offsets=np.zeros(1, np.int64),
         whether=np.zeros(0, np.int8),
         when_start=np.zeros(0, np.int32),

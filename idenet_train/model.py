@@ -22,9 +22,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from idenet_infer.pairs import FEATURES
-
 VARIANTS = ("mixed", "lstm", "transformer")
+KINEMATIC_FEATURES = 6  # x, y, vx, vy, cos, sin of FEATURES: what the network reads (the width only sets a radius)
 RELATIVE_FEATURES = 5  # dx, dy, dvx, dvy, distance to the other agent
 AHEAD_FEATURES = 2  # the other agent ahead of and left of this one, along this one's heading
 PATH_FEATURES = 10  # own and other's: way to the next meeting, gap to the other's path, the first meeting point
@@ -42,7 +41,6 @@ class ModelConfig:
     dropout: float = 0.01
     n_types: int = 3
     horizon: int = 5  # k future steps predicted at every step
-    n_features: int = len(FEATURES)
     # Preprocessing (paper section "Data Preprocessing"); the scales are fitted on the training set.
     coordinate_invariance: bool = True  # origin at the mean of the two agents' initial positions
     normalization: str = "rotation"  # "rotation": divide by sqrt(E[(x^2+y^2)/2]); "zscore": per axis
@@ -60,7 +58,8 @@ class ModelConfig:
     # predictor never reads them): how far it still has to drive to the next point where its path meets the
     # other's, and how far it is from the other's path, both in metres clipped at path_horizon_m.
     path_features: bool = False
-    conflict_radius_m: float = 2.0  # paths "meet" closer than this: about the sum of two cars' half widths
+    # Paths "meet" closer than this; None: the sum of the two cars' half widths (raw "width"), as the TTC rule.
+    conflict_radius_m: float | None = 2.0
     path_horizon_m: float = 50.0
     path_horizon_s: float = 10.0
     # Also give both agents the time-to-collision rule's reading of that geometry (needs path_features): the
@@ -77,7 +76,7 @@ class ModelConfig:
     def causal_input_size(self) -> int:
         """Features per agent and step that depend only on that step (the trajectory predictor's input)."""
         return (
-            self.n_features
+            KINEMATIC_FEATURES
             + (RELATIVE_FEATURES if self.relative_features else 0)
             + (AHEAD_FEATURES if self.ahead_features else 0)
         )
@@ -101,8 +100,8 @@ class ModelConfig:
 
 
 PRESETS: dict[str, ModelConfig] = {
-    # CPU budget: a few minutes per epoch on all five scenarios, 1 thread; the relative and path features
-    # raised validation when IoU@0.6 accuracy at equal epochs (models/MODEL_CARD.md)
+    # CPU budget: a few minutes per epoch on all five scenarios, 1 thread; what each extra input adds at equal
+    # budget is docs/RESULTS.md's input ablation
     "small": ModelConfig(
         hidden=32,
         heads=4,
@@ -111,6 +110,7 @@ PRESETS: dict[str, ModelConfig] = {
         ahead_features=True,
         path_features=True,
         window_features=True,
+        conflict_radius_m=None,
     ),
     "paper": ModelConfig(hidden=384, heads=16, blocks=2),
 }
@@ -149,7 +149,8 @@ def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None
     positions, which no rotation or shift changes) are appended.
     """
     pos, vel, heading = raw[..., 0:2], raw[..., 2:4], raw[..., 4:6]
-    path = path_features(pos, vel, mask.bool(), cfg) if cfg.path_features else None  # metres: before scaling
+    width = raw[:, 0, :, 6] if cfg.conflict_radius_m is None else None  # [B,2] m, constant along a track
+    path = path_features(pos, vel, mask.bool(), cfg, width) if cfg.path_features else None  # metres
     if cfg.coordinate_invariance:
         pos = pos - pos[:, :1].mean(dim=2, keepdim=True)
     if angle is not None:
@@ -177,15 +178,16 @@ def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None
 _EXCLUDED = 1e6
 
 
-def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> Tensor:
+def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig, width: Tensor | None = None) -> Tensor:
     """Where the two paths meet, seen from every agent and step: [B,T,2,10] (12 with ``window_features``),
     each in [0, 1].
 
     The time-to-collision rule's geometry, from the pair's own positions ``pos`` [B,T,2,2] in metres and
-    velocities ``vel`` in m/s. For agent a at step t, in this order:
+    velocities ``vel`` in m/s (and, where ``cfg.conflict_radius_m`` is None, the cars' ``width`` [B,2] in m). For
+    agent a at step t, in this order:
 
     - togo: arc length from its position at t to its first position at or after t that lies within
-      ``conflict_radius_m`` of any position of the other agent (the next place its path meets the other's);
+      the conflict radius of any position of the other agent (the next place its path meets the other's);
     - gap: distance from its position at t to the other's path;
     - to_point: straight-line distance to its own point of the paths' first meeting, the pair of positions
       (one on each path, closer than the radius) with the least summed arc length from the pair's start;
@@ -198,6 +200,12 @@ def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> T
     """
     B, T = mask.shape
     horizon = cfg.path_horizon_m
+    if cfg.conflict_radius_m is None:
+        if width is None:
+            raise ValueError("conflict_radius_m=None reads the cars' widths: pass width")
+        radius = (0.5 * width.sum(dim=-1)).view(B, 1, 1)
+    else:
+        radius = torch.full((B, 1, 1), cfg.conflict_radius_m, dtype=pos.dtype, device=pos.device)
     # Exclusions are added as a large penalty rather than selected with where(): fewer [B,T,T] operations.
     invalid = (~mask).to(pos.dtype) * _EXCLUDED
     # [B,t,u]: car 0 at t to car 1 at u, squared; per coordinate, so that every broadcast is [B,T,1] - [B,1,T]
@@ -209,11 +217,11 @@ def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig) -> T
     arc = torch.cat([torch.zeros_like(step[:, :1]), step], dim=1).cumsum(dim=1)  # [B,T,2]
     t = torch.arange(T, device=pos.device)
     behind = (t.unsqueeze(0) < t.unsqueeze(1)).to(pos.dtype) * _EXCLUDED  # [t,u]: u before t
-    meet_arc = arc + (gap >= cfg.conflict_radius_m).to(pos.dtype) * _EXCLUDED + invalid.unsqueeze(-1)
+    meet_arc = arc + (gap >= radius).to(pos.dtype) * _EXCLUDED + invalid.unsqueeze(-1)
     next_meet = (meet_arc.transpose(1, 2).unsqueeze(2) + behind).amin(dim=3).transpose(1, 2)  # [B,2,t,u] -> [B,T,2]
     togo = (next_meet - arc).clamp(max=horizon)
     # first meeting: argmin over (i on car 0's path, j on car 1's) of arc_0(i) + arc_1(j), close pairs only
-    far = (d2 >= cfg.conflict_radius_m**2).to(pos.dtype) * _EXCLUDED
+    far = (d2 >= radius.square()).to(pos.dtype) * _EXCLUDED
     cost = (arc[:, :, 0].unsqueeze(2) + arc[:, :, 1].unsqueeze(1) + far).view(B, T * T)
     first = cost.argmin(dim=1)
     found = (cost.amin(dim=1) < _EXCLUDED).view(B, 1, 1)

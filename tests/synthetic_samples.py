@@ -18,7 +18,7 @@ def _agent(start: np.ndarray, heading: float, speed: float, T: int) -> np.ndarra
     pos = start + speed * t[:, None] * d
     vel = np.broadcast_to(speed * d, (T, 2))
     head = np.broadcast_to(d, (T, 2))
-    return np.concatenate([pos, vel, head], axis=1)
+    return np.concatenate([pos, vel, head, np.full((T, 1), 1.8)], axis=1)
 
 
 def make_samples(
@@ -39,7 +39,7 @@ def make_samples(
         else:
             a = _agent(np.array([0.0, 0.0]), 0.0, speed, T)
             b = _agent(np.array([0.0, 40.0]), 0.0, speed, T)
-        pair = np.stack([a, b], axis=1)  # [T,2,6]
+        pair = np.stack([a, b], axis=1)  # [T,2,7]
         c, s = np.cos(theta), np.sin(theta)
         rot = np.array([[c, -s], [s, c]])
         for k in (0, 2, 4):

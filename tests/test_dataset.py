@@ -37,11 +37,12 @@ def test_samples_hold_raw_features_of_both_cars_at_every_common_frame():
     cols = scenes.crossing(1.0)
     s = _samples(cols)
     assert s.features.dtype == np.float32
-    assert s.pair(0).shape == (136, 2, 6)
+    assert s.pair(0).shape == (136, 2, 7)
     first = cols["track_id"] == "1"
     np.testing.assert_allclose(s.pair(0)[:, 0, 0], cols["x"][first], rtol=1e-6)
     np.testing.assert_allclose(s.pair(0)[:, 1, 3], cols["vy"][~first], rtol=1e-6)
-    np.testing.assert_allclose(s.pair(0)[:, 1, 4:], [[0.0, 1.0]] * 136, atol=1e-6)  # cos, sin of psi
+    np.testing.assert_allclose(s.pair(0)[:, 1, 4:6], [[0.0, 1.0]] * 136, atol=1e-6)  # cos, sin of psi
+    np.testing.assert_allclose(s.pair(0)[..., 6], 1.8, rtol=1e-6)  # width, from the file
     assert s.track_ids.tolist() == [["1", "2"]]
     assert s.first_frame.tolist() == [1]
 

@@ -69,7 +69,7 @@ def test_export_is_a_checked_opset_17_graph_with_dynamic_batch_and_time(exported
     assert model.ir_version == IR_VERSION == 8
     assert [(o.domain, o.version) for o in model.opset_import] == [("", OPSET)] and OPSET == 17
     dims = {i.name: [d.dim_param or d.dim_value for d in i.type.tensor_type.shape.dim] for i in model.graph.input}
-    assert dims == {"raw": ["batch", "time", 2, 6], "mask": ["batch", "time"]}
+    assert dims == {"raw": ["batch", "time", 2, 7], "mask": ["batch", "time"]}
     assert [o.name for o in model.graph.output] == ["p_whether", "p_when", "p_what"]
 
 
@@ -86,12 +86,12 @@ def test_metadata_carries_what_inference_needs(exported: tuple[Path, Path]) -> N
     props = {p.key: p.value for p in onnx.load(out).metadata_props}
     info = ModelInfo.from_metadata(props, str(out))
     assert info.type_names == tuple(TYPES) and info.frame_interval_ms == 100
-    assert info.features == ("x", "y", "vx", "vy", "cos_psi", "sin_psi")
+    assert info.features == ("x", "y", "vx", "vy", "cos_psi", "sin_psi", "width")
     assert info.model_config["pos_scale"] == 20.0 and info.model_config["vel_scale"] == 5.0
     assert info.train_data == {"scenarios": ["FT"]} and info.metrics == {"test": {"whether_acc": 0.9}}
     assert info.train_config == {"epochs": 3} and info.quantization == "none"
     assert info.proximity_m == 60.0 and info.model_version.startswith("idenet-mixed-h16-")
-    assert json.loads(props["idenet.inputs"])["raw"]["shape"] == ["batch", "time", 2, 6]
+    assert json.loads(props["idenet.inputs"])["raw"]["shape"] == ["batch", "time", 2, 7]
 
 
 @pytest.mark.parametrize("inputs", [{}, extra_inputs(PRESETS["small"])], ids=["paper-inputs", "small-inputs"])

@@ -21,8 +21,9 @@ def _model(variant: str = "mixed", **kw) -> IDENet:
 
 def _raw(B: int, T: int) -> torch.Tensor:
     g = torch.Generator().manual_seed(1)
-    raw = torch.randn(B, T, 2, 6, generator=g)
+    raw = torch.randn(B, T, 2, 7, generator=g)
     raw[..., :2] = raw[..., :2] * 10 + 500.0  # recording coordinates far from the origin
+    raw[..., 6] = 1.8 + 0.2 * raw[:, :1, :, 6]  # one width per car
     return raw
 
 
@@ -59,7 +60,7 @@ def test_outputs_do_not_change_when_batched_with_longer_pairs(variant, inputs):
     model = _model(variant, **inputs)
     short = _raw(1, 7)
     alone = model(short, torch.ones(1, 7, dtype=torch.bool))
-    batch = torch.cat([torch.cat([short, torch.zeros(1, 13, 2, 6)], 1), _raw(1, 20)])
+    batch = torch.cat([torch.cat([short, torch.zeros(1, 13, 2, 7)], 1), _raw(1, 20)])
     mask = torch.ones(2, 20, dtype=torch.bool)
     mask[0, 7:] = False
     padded = model(batch, mask)
@@ -96,8 +97,9 @@ def test_predictor_never_reads_the_future_through_the_path_features():
 def _crossing_at_the_origin(T: int = 21) -> torch.Tensor:
     """Car 0 drives east along y = 0 from x = -10, car 1 north along x = 0 from y = -10, both 1 m per step."""
     t = torch.arange(T, dtype=torch.float32)
-    raw = torch.zeros(1, T, 2, 6)
+    raw = torch.zeros(1, T, 2, 7)
     raw[0, :, 0, 0], raw[0, :, 1, 1] = t - 10, t - 10
+    raw[..., 6] = 2.0  # widths: the paths meet closer than 2 m
     return raw
 
 
@@ -146,11 +148,22 @@ def test_window_features_fall_back_to_the_smallest_interval_and_skip_following()
     assert acute == 7
     # never both within 1 m before car 0 arrives: the window starts at the step of the smallest interval
     assert feats[:, 0, 11].tolist() == [0.0] * acute + [1.0] * (10 - acute) + [0.0] * 11
-    following = torch.zeros(1, 21, 2, 6)
+    following = torch.zeros(1, 21, 2, 7)
     following[0, :, 0, 0], following[0, :, 1, 0] = torch.arange(21.0), torch.arange(21.0) - 5  # 5 m behind
     following[0, :, :, 2] = 1.0
     feats = path_features(following[..., :2], following[..., 2:4], torch.ones(1, 21, dtype=torch.bool), cfg)[0]
     assert feats[:, :, 11].sum().item() == 0.0  # car 1 is already on car 0's path: no crossing, no window
+
+
+def test_the_conflict_radius_can_come_from_the_cars_widths():
+    raw = _crossing_at_the_origin()
+    raw[..., 6] = 1.0  # 1 m wide cars: the paths meet only where both are at the origin (steps 10, 10)
+    cfg = ModelConfig(path_features=True, conflict_radius_m=None)
+    x = preprocess(raw, torch.ones(1, 21, dtype=torch.bool), cfg)
+    to_point = x[0, :, 0, 6 + 2] * 50
+    assert to_point.tolist() == pytest.approx([abs(t - 10) for t in range(21)])  # 2 m: abs(t - 9)
+    with pytest.raises(ValueError, match="width"):
+        path_features(raw[..., :2], raw[..., 2:4], torch.ones(1, 21, dtype=torch.bool), cfg)
 
 
 def test_path_features_ignore_padded_steps():
@@ -169,7 +182,7 @@ def test_path_features_ignore_padded_steps():
 
 def test_preprocessing_centres_on_the_first_positions_and_scales():
     cfg = ModelConfig(pos_scale=2.0, vel_scale=4.0)
-    raw = torch.zeros(1, 2, 2, 6)
+    raw = torch.zeros(1, 2, 2, 7)
     raw[0, 0, 0, :2] = torch.tensor([10.0, 0.0])
     raw[0, 0, 1, :2] = torch.tensor([14.0, 0.0])
     raw[0, 1, :, 2] = 8.0

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scenes import COLUMNS, crossing, write_csv
 
-from idenet_infer.pairs import co_present_pairs, padded_batch
+from idenet_infer.pairs import DEFAULT_WIDTH_M, agent_features, co_present_pairs, padded_batch
 from idenet_infer.tracks import TrackFileError, load_tracks, tracks_from_columns
 
 
@@ -65,6 +65,7 @@ def test_pedestrian_form_without_psi_length_width_reads_with_heading_from_veloci
     assert not tracks.is_vehicle.any()
     assert np.isnan(tracks.width).all()
     assert len(co_present_pairs(tracks, 1)) == 0
+    assert agent_features(tracks, np.arange(5))[:, 6].tolist() == pytest.approx([DEFAULT_WIDTH_M] * 5)  # 1.8 m
 
 
 def test_frame_gap_splits_a_track_into_pieces_named_with_hash_suffix(scene):
