@@ -145,8 +145,8 @@ def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None
     Coordinate invariance subtracts the mean of the two agents' first positions (step 0 is always
     valid: padding is at the end). ``angle`` rotates positions, velocities and headings together
     (orientation invariance, training only). Then positions and velocities are scaled, and the optional
-    relative features and the path features (:func:`path_features`, measured in metres on the raw
-    positions, which no rotation or shift changes) are appended.
+    relative and ahead features and the path (and window) features (:func:`path_features`, measured in metres
+    on the raw positions, which no rotation or shift changes) are appended.
     """
     pos, vel, heading = raw[..., 0:2], raw[..., 2:4], raw[..., 4:6]
     width = raw[:, 0, :, 6] if cfg.conflict_radius_m is None else None  # [B,2] m, constant along a track
@@ -162,11 +162,12 @@ def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None
         pos = pos / cfg.pos_scale
     vel = vel / cfg.vel_scale
     features = [pos, vel, heading]
+    rel_pos = pos.flip(2) - pos  # the other agent, seen from each agent
     if cfg.relative_features:
-        rel_pos, rel_vel = pos.flip(2) - pos, vel.flip(2) - vel  # the other agent, seen from each agent
+        rel_vel = vel.flip(2) - vel
         features += [rel_pos, rel_vel, rel_pos.norm(dim=-1, keepdim=True)]
     if cfg.ahead_features:
-        rel_pos, (c, s) = pos.flip(2) - pos, heading.unbind(-1)
+        c, s = heading.unbind(-1)
         ahead, left = rel_pos[..., 0] * c + rel_pos[..., 1] * s, rel_pos[..., 1] * c - rel_pos[..., 0] * s
         features.append(torch.stack([ahead, left], dim=-1))
     if path is not None:
