@@ -177,6 +177,9 @@ def preprocess(raw: Tensor, mask: Tensor, cfg: ModelConfig, angle: Tensor | None
 
 #: Added to a length (m) to exclude it from a minimum; far above any path length in a recording.
 _EXCLUDED = 1e6
+#: Speeds are clamped at this (m/s) before dividing by them; a car this slow never arrives (the TTC rule's
+#: min_speed_mps).
+_MIN_SPEED = 0.1
 
 
 def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig, width: Tensor | None = None) -> Tensor:
@@ -231,8 +234,9 @@ def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig, widt
     to_point = torch.where(found, (pos - point).norm(dim=-1).clamp(max=horizon), torch.full_like(togo, horizon))
     passed = (found & (t.view(1, T, 1) >= index.unsqueeze(1))).to(pos.dtype)
     way = (arc.gather(1, index.unsqueeze(1)) - arc).clamp(min=0)  # [B,T,2] arc length to the point
-    speed = vel.norm(dim=-1).clamp(min=0.1)
-    ttc = torch.where(found, (way / speed).clamp(max=cfg.path_horizon_s), torch.full_like(way, cfg.path_horizon_s))
+    speed = vel.norm(dim=-1).clamp(min=_MIN_SPEED)
+    time_to_point = way / speed
+    ttc = torch.where(found, time_to_point.clamp(max=cfg.path_horizon_s), torch.full_like(way, cfg.path_horizon_s))
     own = torch.stack(
         [togo / horizon, gap.clamp(max=horizon) / horizon, to_point / horizon, passed, ttc / cfg.path_horizon_s],
         dim=-1,
@@ -240,41 +244,49 @@ def path_features(pos: Tensor, vel: Tensor, mask: Tensor, cfg: ModelConfig, widt
     features = [own, own.flip(2)]
     if cfg.window_features:
         crossing = found.view(B, 1) & (arc.gather(1, index.unsqueeze(1)) >= cfg.window_min_approach_m).all(dim=-1)
-        pair = ttc_window(to_point, passed, way, speed, mask, crossing, cfg)  # [B,T,2]
+        pair = ttc_window(to_point, passed, time_to_point, speed, mask, crossing, cfg)  # [B,T,2]
         features.append(pair.unsqueeze(2).expand(B, T, 2, WINDOW_FEATURES))
     return torch.cat(features, dim=-1)
 
 
 def ttc_window(
-    to_point: Tensor, passed: Tensor, way: Tensor, speed: Tensor, mask: Tensor, crossing: Tensor, cfg: ModelConfig
+    to_point: Tensor,
+    passed: Tensor,
+    time_to_point: Tensor,
+    speed: Tensor,
+    mask: Tensor,
+    crossing: Tensor,
+    cfg: ModelConfig,
 ) -> Tensor:
     """The time-to-collision rule (docs/LABELS.md, rule 2) on the first meeting point: [B,T,2] per step, the
     pair's TTC interval (clipped at ``path_horizon_s``, divided by it; 1 once a car has reached its point)
     and 1 inside the rule's window, else 0.
 
     ``to_point`` [B,T,2] is each car's distance to its point (m), ``passed`` whether it has reached it,
-    ``way`` the arc length still to drive there, ``speed`` m/s, ``crossing`` [B,1] whether the pair has a
+    ``time_to_point`` the arc length still to drive there over ``speed`` (m/s, clamped at ``_MIN_SPEED``),
+    ``crossing`` [B,1] whether the pair has a
     point that both cars approach from at least ``window_min_approach_m`` away. The window runs from the
     first step at which both are within ``window_near_m`` of their points (else the step of the smallest
     interval) to the first step at which one has reached it (else the last valid step).
     """
     T = mask.shape[1]
     t = torch.arange(T, device=mask.device).view(1, T)
-    valid = mask.to(way.dtype)
+    dtype = time_to_point.dtype
+    valid = mask.to(dtype)
     reached = passed.amax(dim=-1) * valid  # [B,T]
     last = (mask.sum(dim=1, keepdim=True) - 1).clamp(min=0)
     end = torch.where(reached.amax(dim=1, keepdim=True) > 0, reached.argmax(dim=1, keepdim=True), last)
-    before = (crossing & mask & (t < end)).to(way.dtype)
-    near = (to_point <= cfg.window_near_m).all(dim=-1).to(way.dtype) * before
-    slow = (speed <= 0.1).any(dim=-1).to(way.dtype)  # a standing car never arrives: no interval
-    interval = (way[..., 0] / speed[..., 0] - way[..., 1] / speed[..., 1]).abs() + slow * _EXCLUDED
+    before = (crossing & mask & (t < end)).to(dtype)
+    near = (to_point <= cfg.window_near_m).all(dim=-1).to(dtype) * before
+    slow = (speed <= _MIN_SPEED).any(dim=-1).to(dtype)  # a standing car never arrives: no interval
+    interval = (time_to_point[..., 0] - time_to_point[..., 1]).abs() + slow * _EXCLUDED
     acute = (interval + (1 - before) * _EXCLUDED).argmin(dim=1, keepdim=True)
     start = torch.where(
         near.amax(dim=1, keepdim=True) > 0,
         near.argmax(dim=1, keepdim=True),
         torch.where(before.amax(dim=1, keepdim=True) > 0, acute, end),
     )
-    window = (crossing & mask & (t >= start) & (t <= end)).to(way.dtype)
+    window = (crossing & mask & (t >= start) & (t <= end)).to(dtype)
     horizon = cfg.path_horizon_s
     interval = torch.where(before > 0, interval.clamp(max=horizon), torch.full_like(interval, horizon)) / horizon
     return torch.stack([interval, window], dim=-1)
