@@ -78,10 +78,14 @@ def rows_at(tracks: Tracks, track: np.ndarray, frame: np.ndarray) -> np.ndarray:
     return begin + (frame - tracks.frame_id[begin])
 
 
+def car_widths(tracks: Tracks) -> np.ndarray:
+    """Width (m) at every row, :data:`DEFAULT_WIDTH_M` where the file has none."""
+    return np.where(np.isfinite(tracks.width), tracks.width, DEFAULT_WIDTH_M)
+
+
 def agent_features(tracks: Tracks, rows: np.ndarray) -> np.ndarray:
     """Raw features (:data:`FEATURES`) of the given rows, float32 ``[..., len(FEATURES)]``."""
-    psi, width = tracks.psi_rad[rows], tracks.width[rows]
-    width = np.where(np.isfinite(width), width, DEFAULT_WIDTH_M)
+    psi, width = tracks.psi_rad[rows], car_widths(tracks)[rows]
     cols = (tracks.x[rows], tracks.y[rows], tracks.vx[rows], tracks.vy[rows], np.cos(psi), np.sin(psi), width)
     return np.stack(cols, axis=-1).astype(np.float32)
 

@@ -32,8 +32,8 @@ from idenet_infer.tracks import Tracks, as_tracks
 DEFAULT_MODEL = Path(__file__).resolve().parent / "model" / "idenet.onnx"
 DEFAULT_BATCH_SIZE = 64
 #: Padded steps per network call: bounds the activations of a batch of long pairs. One pair longer than
-#: this still runs alone, and the model's path features grow with the square of its length (about 0.5 GB
-#: for a 5-minute pair, 1.2 GB for 10 minutes: docs/BENCHMARKS.md).
+#: this still runs alone, and the model's path features grow with the square of its length (peak 244 MB
+#: for a 5-minute pair, 736 MB for 10 minutes: docs/BENCHMARKS.md).
 DEFAULT_MAX_BATCH_STEPS = 4096
 
 TracksLike = Tracks | Mapping[str, object] | str | os.PathLike

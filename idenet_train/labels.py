@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idenet_infer.pairs import DEFAULT_WIDTH_M, Pairs, co_present_pairs, rows_at
+from idenet_infer.pairs import Pairs, car_widths, co_present_pairs, rows_at
 from idenet_infer.tracks import Tracks
 from idenet_train.maps import StopZone, distance_to_stop_line, front_zone
 
@@ -177,7 +177,7 @@ def collision_points(
     ia1 = np.floor(s_row[rows_at(tracks, pairs.a, last)] / step).astype(np.int64)  # last sample inside the pair
     ib1 = np.floor(s_row[rows_at(tracks, pairs.b, last)] / step).astype(np.int64)
     na, nb = np.maximum(ia1 - ia0 + 1, 1), np.maximum(ib1 - ib0 + 1, 1)
-    width = np.where(np.isfinite(tracks.width), tracks.width, DEFAULT_WIDTH_M)
+    width = car_widths(tracks)
     thr = 0.5 * (width[tracks.segments[pairs.a, 0]] + width[tracks.segments[pairs.b, 0]])
 
     # Bounding boxes of the whole paths rule out most pairs cheaply.
