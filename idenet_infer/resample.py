@@ -23,7 +23,7 @@ import numpy as np
 from idenet_infer.tracks import Tracks, TrackWarning
 
 
-def to_interval(tracks: Tracks, interval_ms: int) -> Tracks:
+def to_interval(tracks: Tracks, interval_ms: float) -> Tracks:
     """``tracks`` on a grid of ``interval_ms`` (unchanged when already there); adds a warning saying so.
 
     Args:
@@ -65,9 +65,10 @@ def to_interval(tracks: Tracks, interval_ms: int) -> Tracks:
     psi = np.concatenate(columns["psi_rad"])
     first_rows = tracks.segments[kept, 0]
     exact = interval_ms % source_ms == 0
-    how = f"1 frame in {interval_ms // source_ms} kept" if exact else "interpolated"
+    how = f"1 frame in {interval_ms // source_ms:g} kept" if exact else "interpolated"
     note = (
-        f"{tracks.source}: frames are {source_ms} ms apart; the model reads {interval_ms} ms frames: resampled ({how})"
+        f"{tracks.source}: frames are {source_ms:.4g} ms apart; the model reads {interval_ms} ms frames: "
+        f"resampled ({how})"
     )
     warnings.warn(note, TrackWarning, stacklevel=3)
     # input frame of grid frame k: through the timestamps, t = t0 + k * interval on the input's frame clock

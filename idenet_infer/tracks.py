@@ -104,7 +104,7 @@ class Tracks:
     psi_rad: np.ndarray  # NaN where the file has none (pedestrians): filled from the velocity
     length: np.ndarray
     width: np.ndarray
-    frame_interval_ms: int
+    frame_interval_ms: float  # whole ms for most datasets; 33.33... at 30 Hz
     ids: tuple  # one per track, in row order: int or str
     segments: np.ndarray  # [n_tracks, 2] row ranges
     warnings: tuple[str, ...] = ()
@@ -119,7 +119,7 @@ class Tracks:
     def __repr__(self) -> str:
         return (
             f"Tracks({self.source!r}: {len(self.ids)} tracks, {len(self)} rows, "
-            f"{self.frame_interval_ms} ms frames, {len(self.warnings)} warnings)"
+            f"{self.frame_interval_ms:g} ms frames, {len(self.warnings)} warnings)"
         )
 
     @property
@@ -134,15 +134,15 @@ class Tracks:
 
     def timestamp_of(self, frame: int) -> int:
         """Timestamp of a frame, from the recording's fixed frame interval."""
-        return int(self._ts_offset + frame * self.frame_interval_ms)
+        return round(self._ts_offset + frame * self.frame_interval_ms)
 
     def input_frames(self, frames: np.ndarray) -> np.ndarray:
         """The input's own frame ids of these frames (int64)."""
         return np.floor(self.frame_origin + np.asarray(frames) * self.frame_step + 0.5).astype(np.int64)
 
     @property
-    def _ts_offset(self) -> int:
-        return int(self.timestamp_ms[0] - self.frame_id[0] * self.frame_interval_ms) if len(self) else 0
+    def _ts_offset(self) -> float:
+        return float(self.timestamp_ms[0] - self.frame_id[0] * self.frame_interval_ms) if len(self) else 0.0
 
 
 def _warn(found: list[str], message: str) -> None:
@@ -514,8 +514,9 @@ def _stride(steps: np.ndarray) -> int:
     return common if common > 1 and not (steps % common).any() else 1
 
 
-def _check_timestamps(source, order, same_track, step, track_id, frame_id, timestamp) -> int:
-    """The frame interval (ms); refuses timestamps more than 1 ms off it, within a track or between tracks."""
+def _check_timestamps(source, order, same_track, step, track_id, frame_id, timestamp) -> float:
+    """The frame interval (ms, whole where the clock is: 33.33... at 30 Hz, whose timestamps are rounded to
+    the ms); refuses timestamps more than 1 ms off it, within a track or between tracks."""
     ts_sorted = timestamp[order]
     frames = frame_id[order]
     last = np.r_[~same_track, True]  # last row of each track
@@ -523,10 +524,14 @@ def _check_timestamps(source, order, same_track, step, track_id, frame_id, times
     span = frames[last] - frames[first]
     long = span > 0  # over a whole track, 1 ms of clock jitter cannot move the interval
     ratio = (ts_sorted[last] - ts_sorted[first])[long] / span[long]
-    interval = int(np.round(np.median(ratio))) if long.any() else 100
+    interval = float(np.median(ratio)) if long.any() else 100.0
     if interval <= 0:
         raise TrackFileError(f"{source}: timestamps do not increase with frames")
-    offset = ts_sorted - frames * interval  # the same for every row of a recording, within jitter
+    # a whole number of ms unless the clock says otherwise over the longest track (rounding moves it < 1 ms)
+    longest = int(span.max()) if len(span) else 0
+    if abs(interval - round(interval)) * max(longest, 1) < 1 or longest < 2:
+        interval = round(interval)  # an int, as the timestamps are
+    offset = np.round(ts_sorted - frames * interval).astype(np.int64)  # one value per recording, within jitter
     values, counts = np.unique(offset, return_counts=True)
     reference = int(values[np.argmax(counts)])  # the most common: one odd track cannot move it
     off = np.abs(offset - reference) > TIMESTAMP_TOLERANCE_MS
@@ -536,12 +541,12 @@ def _check_timestamps(source, order, same_track, step, track_id, frame_id, times
         if k > 0 and same_track[k - 1] and abs(offset[k] - offset[k - 1]) > TIMESTAMP_TOLERANCE_MS:
             raise TrackFileError(
                 f"{source}: row {i + 2}, column timestamp_ms: {timestamp[i]} is off the recording's frame "
-                f"interval of {interval} ms"
+                f"interval of {interval:g} ms"
             )
         raise TrackFileError(
             f"{source}: row {i + 2}, column timestamp_ms: track {track_id[i]} is {int(offset[k] - reference)} ms "
             f"off the other tracks (frame {frame_id[i]} at {timestamp[i]} ms, the recording puts it at "
-            f"{reference + frame_id[i] * interval} ms)"
+            f"{round(reference + frame_id[i] * interval)} ms)"
         )
     return interval
 

@@ -64,15 +64,24 @@ def test_20_hz_is_decimated_to_the_10_hz_samples_and_tags_in_20_hz_frame_ids(tag
     assert twenty[0].frames[:3].tolist() == [0, 2, 4]
 
 
-def test_25_hz_is_interpolated_and_keeps_the_decision_and_the_window_to_one_frame(tagger):
+@pytest.mark.parametrize(
+    ("hz", "interval", "first_frames"),
+    [(25, "40", [0, 3, 5, 8]), (30, "33.33", [0, 3, 6, 9])],  # the input frames nearest 100, 200, 300, 400 ms
+)
+def test_other_rates_are_interpolated_and_keep_the_decision_and_the_window_to_one_frame(
+    tagger, hz, interval, first_frames
+):
     scene = scenes.crossing(1.0)
-    ten, quarter = tagger.tag(scene), tagger.tag(resampled(scene, 25))
-    assert quarter.warnings[-1].endswith("resampled (interpolated)")
-    assert quarter[0].interacting and abs(quarter[0].p_interacting - ten[0].p_interacting) < 0.01
-    assert abs(quarter[0].window.start_timestamp_ms - ten[0].window.start_timestamp_ms) <= 100
-    assert abs(quarter[0].window.end_timestamp_ms - ten[0].window.end_timestamp_ms) <= 100
-    assert quarter[0].frames[:4].tolist() == [0, 3, 5, 8]  # nearest 25 Hz frame of 100, 200, 300, 400 ms
-    assert quarter[0].timestamps_ms[:4].tolist() == [100, 200, 300, 400]
+    other = resampled(scene, hz)  # at 30 Hz 0, 33, 67, 100, ... ms: no whole-ms interval fits every row
+    ten, result = tagger.tag(scene), tagger.tag(other)
+    assert result.warnings[-1].endswith(
+        f"frames are {interval} ms apart; the model reads 100 ms frames: resampled (interpolated)"
+    )
+    assert result[0].interacting and abs(result[0].p_interacting - ten[0].p_interacting) < 0.01
+    assert abs(result[0].window.start_timestamp_ms - ten[0].window.start_timestamp_ms) <= 100
+    assert abs(result[0].window.end_timestamp_ms - ten[0].window.end_timestamp_ms) <= 100
+    assert result[0].frames[:4].tolist() == first_frames
+    assert result[0].timestamps_ms[:4].tolist() == [100, 200, 300, 400]
 
 
 def _write(path: Path, header: list[str], rows) -> Path:
