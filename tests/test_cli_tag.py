@@ -143,6 +143,13 @@ def test_help_explains_outputs_and_gives_an_example() -> None:
         assert word in result.stdout
 
 
+def test_help_shows_flags_as_flags_and_value_options_with_their_type() -> None:
+    lines = {line.split()[1]: line for line in invoke("--help").stdout.splitlines() if line.startswith("│ --")}
+    for flag in ("--gif", "--version", "--help"):
+        assert "<" not in lines[flag].split(flag)[1][:20], lines[flag]
+    assert "<path>" in lines["--frames"]
+
+
 @pytest.mark.parametrize(
     ("args", "fragments"),
     [
