@@ -32,6 +32,22 @@ def train(
     epochs: Annotated[int | None, typer.Option("--epochs", min=1, help="Override the preset's epochs.")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Override the preset's seed.")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue from OUT/last.pt.")] = False,
+    init: Annotated[
+        Path | None,
+        typer.Option("--init", help="Fine-tune this checkpoint (its model, weights and scales)."),
+    ] = None,
+    types_only: Annotated[
+        bool,
+        typer.Option(
+            "--types-only",
+            help="With --init: train only a fresh what head of the preset's kind (and the trajectory predictor); "
+            "the init's whether and when stay as they are.",
+        ),
+    ] = False,
+    lr: Annotated[float | None, typer.Option("--lr", min=0.0, help="Override the preset's peak learning rate.")] = None,
+    max_len: Annotated[
+        int | None, typer.Option("--max-len", min=10, help="Override the preset's training crop (steps).")
+    ] = None,
     finalize: Annotated[
         bool,
         typer.Option(
@@ -56,7 +72,16 @@ def train(
         train_set, val_set = load_split(cache, names, "train"), load_split(cache, names, "val")
     if resume and not (out / "last.pt").is_file():
         fail(f"--resume: {out / 'last.pt'} does not exist")
-    cfg = replace(cfg, epochs=epochs or cfg.epochs, seed=cfg.seed if seed is None else seed)
+    cfg = replace(
+        cfg,
+        epochs=epochs or cfg.epochs,
+        seed=cfg.seed if seed is None else seed,
+        lr=cfg.lr if lr is None else lr,
+        max_len=max_len or cfg.max_len,
+        types_only=types_only,
+    )
+    if types_only and init is None:
+        fail("--types-only trains on top of a model: pass --init CHECKPOINT")
     if finalize:
         _finalize(out, train_set, val_set, cfg)
         return
@@ -65,7 +90,16 @@ def train(
         f"train {len(train_set)} pairs, val {len(val_set)} pairs, scenarios {', '.join(map(short_name, names))}",
         err=True,
     )
-    result = run_training(train_set, val_set, cfg, out, resume=resume, data_info=info)
+    start = None
+    if init is not None:
+        from idenet_train.checkpoint import load_checkpoint
+
+        if not init.is_file():
+            fail(f"--init: {init} does not exist")
+        with user_errors():
+            start = load_checkpoint(init).model
+        info["init"] = str(init)
+    result = run_training(train_set, val_set, cfg, out, resume=resume, data_info=info, init=start)
     val = result.best.metrics["val"]
     typer.echo(
         f"best epoch {result.best_epoch}: val whether acc {val['whether_acc']:.3f}, "

@@ -186,33 +186,55 @@ def type_metrics(preds: Predictions, preds_rotated: Predictions | None = None) -
 
 
 #: Per-step motion signatures of the naming rule, by key: distance between the cars (m), norm of their
-#: relative velocity (m/s), and the gap between their speeds (m/s; large when one car slows or waits while
-#: the other proceeds).
-SIGNATURES = ("distance_m", "rel_speed_mps", "speed_gap_mps")
+#: relative velocity (m/s), the gap between their speeds (m/s; large when one car slows or waits while the
+#: other proceeds), and whether the faster car brakes (0/1: its acceleration below ``BRAKE_MPS2``).
+SIGNATURES = ("distance_m", "rel_speed_mps", "speed_gap_mps", "fast_brakes")
 #: The deciding signatures must differ by at least this share for the names to count as stable.
 NAME_MARGIN = 0.2
+#: An acceleration below this (m/s^2) is braking.
+BRAKE_MPS2 = -0.5
+#: Steps either side of the central difference that gives the acceleration (0.5 s at 100 ms frames).
+ACCEL_HALF_SPAN = 5
+
+
+def step_accelerations(samples, frame_interval_ms: float = 100) -> np.ndarray:
+    """Per step [S,2], each car's acceleration (m/s^2): the central difference of its speed over
+    :data:`ACCEL_HALF_SPAN` steps either side, one-sided at the ends of its pair (0 in one-step pairs)."""
+    speed = np.linalg.norm(samples.features[:, :, 2:4], axis=-1).astype(np.float64)  # [S,2]
+    lengths = np.diff(samples.offsets)
+    start = np.repeat(samples.offsets[:-1], lengths)
+    last = np.repeat(samples.offsets[1:] - 1, lengths)
+    s = np.arange(len(speed))
+    lo, hi = np.maximum(s - ACCEL_HALF_SPAN, start), np.minimum(s + ACCEL_HALF_SPAN, last)
+    span = np.maximum(hi - lo, 1)[:, None] * (frame_interval_ms / 1000)
+    return (speed[hi] - speed[lo]) / span
 
 
 def step_signature(samples) -> dict[str, np.ndarray]:
     """Per step, each of :data:`SIGNATURES` from the raw features."""
     f = samples.features
     speed = np.linalg.norm(f[:, :, 2:4], axis=-1)  # [S,2]
+    accel = step_accelerations(samples)
+    fast = speed.argmax(axis=1)
     return {
         "distance_m": np.linalg.norm(f[:, 0, 0:2] - f[:, 1, 0:2], axis=-1),
         "rel_speed_mps": np.linalg.norm(f[:, 0, 2:4] - f[:, 1, 2:4], axis=-1),
         "speed_gap_mps": np.abs(speed[:, 0] - speed[:, 1]),
+        "fast_brakes": (accel[np.arange(len(f)), fast] < BRAKE_MPS2).astype(np.float64),
     }
 
 
 def name_types(samples, preds: Predictions) -> tuple[list[str], dict]:
     """Names in output order from each type's mean motion signature over window steps, and the signatures.
 
-    The paper's reading of its three types, turned into a rule that needs no distance band: **Yielding**
-    is the type in which one car slows or waits while the other proceeds (the largest gap between the two
-    speeds); of the other two, **Caution** has the smaller relative speed and **Noticing** the larger.
-    ``signature["margins"]`` gives, for each decision, how far apart the deciding signatures are (a share
-    of the larger); below :data:`NAME_MARGIN` the names are not stable. A type that never wins a window
-    step gets no signature and is named last.
+    The paper's definitions of its three types ("Noticing: two vehicles observe each other ... They slow
+    down to avoid collisions, although the speeds may still be relatively high"; "Caution features the
+    smallest relative speed"), turned into a rule that needs no distance band: **Noticing** is the type in
+    which the faster car brakes most often; of the other two, **Caution** has the smaller relative speed and
+    **Yielding** is the other (whether one car then slows or waits while the other proceeds is checked, not
+    assumed: ``idenet analyze``). ``signature["margins"]`` gives, for each decision, how far apart the
+    deciding signatures are (a share of the larger); below :data:`NAME_MARGIN` the names are not stable. A
+    type that never wins a window step gets no signature and is named last.
     """
     C = preds.p_what.shape[1]
     if len(TYPE_NAMES) != C:
@@ -224,12 +246,12 @@ def name_types(samples, preds: Predictions) -> tuple[list[str], dict]:
         key: np.array([values[steps][top == c].mean() if (top == c).any() else np.nan for c in range(C)])
         for key, values in per_step.items()
     }
-    gap = np.nan_to_num(means["speed_gap_mps"], nan=-np.inf)
-    yielding = int(np.argmax(gap))
-    rest = [c for c in range(C) if c != yielding]
+    brakes = np.nan_to_num(means["fast_brakes"], nan=-np.inf)
+    noticing = int(np.argmax(brakes))
+    rest = [c for c in range(C) if c != noticing]
     rel = np.nan_to_num(means["rel_speed_mps"], nan=np.inf)
     caution = min(rest, key=lambda c: rel[c])
-    noticing = next(c for c in rest if c != caution)
+    yielding = next(c for c in rest if c != caution)
     names = [""] * C
     names[yielding], names[caution], names[noticing] = "Yielding", "Caution", "Noticing"
 
@@ -241,8 +263,8 @@ def name_types(samples, preds: Predictions) -> tuple[list[str], dict]:
         for c in range(C)
     }
     signature["margins"] = {
-        "yielding_speed_gap": margin(gap[yielding], max(gap[c] for c in rest)),
-        "caution_rel_speed": margin(rel[noticing], rel[caution]),
+        "noticing_fast_brakes": margin(brakes[noticing], max(brakes[c] for c in rest)),
+        "caution_rel_speed": margin(rel[yielding], rel[caution]),
     }
     return names, signature
 
@@ -332,6 +354,38 @@ def fit_calibration(samples, preds: Predictions, steps: int = 500) -> tuple[floa
         if np.abs(delta).max() < 1e-10:
             break
     return float(w[0]), float(w[1])
+
+
+#: Pairs per bin of the isotonic calibration (:func:`fit_isotonic`): enough that a bin's positive rate is
+#: within a few hundredths of its truth.
+ISOTONIC_BIN_PAIRS = 200
+
+
+def fit_isotonic(samples, p_whether: np.ndarray, bin_pairs: int = ISOTONIC_BIN_PAIRS) -> tuple[list, list]:
+    """Knots and values of the isotonic map from (Platt-calibrated) ``p_whether`` to the positive rate on
+    ``samples`` (every validation pair; ``ModelConfig.whether_knots``): the labelled pairs in bins of
+    ``bin_pairs`` by p, each bin's mean p and positive rate, the rates made non-decreasing by
+    ``scipy.optimize.isotonic_regression`` (weighted by the bins' sizes), then a rise of 1e-6 per knot so
+    that the map stays strictly increasing and a decision threshold keeps its meaning. Knots 0 and 1 close
+    the range."""
+    from scipy.optimize import isotonic_regression
+
+    labelled = samples.whether != -100
+    order = np.argsort(p_whether[labelled], kind="stable")
+    p = p_whether[labelled][order].astype(np.float64)
+    y = (samples.whether[labelled][order] == 1).astype(np.float64)
+    if len(p) < 2 * bin_pairs or len(np.unique(y)) < 2:
+        return [], []
+    edges = np.linspace(0, len(p), len(p) // bin_pairs + 1).round().astype(np.int64)
+    sizes = np.diff(edges)
+    means = np.add.reduceat(p, edges[:-1]) / sizes
+    rates = isotonic_regression(np.add.reduceat(y, edges[:-1]) / sizes, weights=sizes).x
+    knots = np.concatenate([[0.0], means, [1.0]])
+    values = np.concatenate([[rates[0]], rates, [rates[-1]]])
+    rise = 1e-6 * np.arange(len(values))
+    values = values * (1 - rise[-1]) + rise  # still within [0, 1]
+    keep = np.r_[True, np.diff(knots) > 0]  # equal means (a run of identical p) would divide by zero
+    return knots[keep].tolist(), values[keep].tolist()
 
 
 def fit_whether_threshold(samples, p_whether: np.ndarray) -> float:

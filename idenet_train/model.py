@@ -32,6 +32,7 @@ AHEAD_FEATURES = 2  # the other agent ahead of and left of this one, along this 
 PATH_FEATURES = 10  # own and other's: way to the next meeting, gap to the other's path, the first meeting point
 WINDOW_FEATURES = 2  # the pair's: TTC interval, inside the TTC rule's window
 STOP_FEATURES = 5  # own: standing, standstill length, other in the front box, its distance to it, waited for it
+KINEMATIC_TYPE_FEATURES = 6  # slower, then faster car: speed, acceleration; relative and closing speed
 STEP_S = 0.1  # seconds per step: the INTERACTION frame interval the model is trained at (metadata frame_interval_ms)
 
 
@@ -79,10 +80,20 @@ class ModelConfig:
     # Read the what-types off the causal motion encoder (the trajectory predictor's, own and the pair's motion up
     # to t) instead of the interaction encoder: types then describe motion, not the rule inputs.
     types_from_motion: bool = False
+    # Read the what-types off the two cars' motion alone (:func:`kinematic_signature`: each car's speed and
+    # acceleration, slower car first, and their relative and closing speeds, over about 1.6 s
+    # around the step) through a small convolution, never positions or the rule inputs: types describe how
+    # the two cars move, cannot become distance bands, and are mirror- and rotation-invariant by construction.
+    types_from_kinematics: bool = False
     # Calibration of p_whether on every pair (Platt scaling fitted on validation after training):
     # p = sigmoid(whether_scale * logit + whether_bias).
     whether_scale: float = 1.0
     whether_bias: float = 0.0
+    # Then an isotonic map of that probability, fitted on the same pairs (where Platt's sigmoid is the wrong
+    # shape: the middle of the range ran 0.07-0.10 under its positive rate): piecewise linear through these
+    # knots (increasing probabilities, knots[0] = 0, knots[-1] = 1) to these values; empty: Platt alone.
+    whether_knots: list[float] = field(default_factory=list)
+    whether_values: list[float] = field(default_factory=list)
     # The pair interacts when the calibrated p_whether exceeds this (set on validation to the cut of the best
     # every-pair F1; 0.5 maximises accuracy, not F1). It travels in the ONNX metadata as thresholds.whether.
     whether_threshold: float = 0.5
@@ -112,6 +123,8 @@ class ModelConfig:
             raise ValueError(f"hidden ({self.hidden}) must be divisible by heads ({self.heads})")
         if self.window_features and not self.path_features:
             raise ValueError("window_features needs path_features")
+        if self.types_from_motion and self.types_from_kinematics:
+            raise ValueError("choose one of types_from_motion and types_from_kinematics")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -129,7 +142,7 @@ PRESETS: dict[str, ModelConfig] = {
         path_features=True,
         window_features=True,
         stop_features=True,
-        types_from_motion=True,
+        types_from_kinematics=True,
         conflict_radius_m=None,
     ),
     "paper": ModelConfig(hidden=384, heads=16, blocks=2),
@@ -438,6 +451,77 @@ def stop_features(
     return torch.stack(features, dim=-1)
 
 
+#: What :func:`kinematic_signature` divides by: speeds (m/s) and accelerations (m/s^2).
+_SPEED_UNIT, _ACCEL_UNIT = 10.0, 3.0
+#: Steps on either side of t in the central difference that gives the acceleration (0.4 s in all).
+_DIFF_STEPS = 2
+
+
+def kinematic_signature(pos: Tensor, vel: Tensor, mask: Tensor) -> Tensor:
+    """How the two cars move at every step, as the paper tells its types apart: [B,T,6].
+
+    From raw positions ``pos`` [B,T,2,2] (m), velocities ``vel`` (m/s) and validity ``mask`` [B,T]: the
+    slower car's speed and acceleration, then the faster car's, then the relative speed |v_a - v_b| and the
+    closing speed (how fast their distance shrinks). Slower first, so "one car waits while the other
+    proceeds" reads the same whichever car is listed first. Accelerations are central differences over
+    ``_DIFF_STEPS`` steps each way, inside the pair's valid steps. No position or distance enters, only the
+    direction between the cars for the closing speed; nor the heading or turn rate, which at a roundabout
+    would make types of the path's shape rather than of the negotiation (with turn rates, validation types
+    split by turning and failed four of the paper's six claims; without, all six held). Invariant to
+    rotation, mirror image and translation of the scene, and to the order of the two cars.
+    """
+    B, T = mask.shape
+    length = mask.sum(dim=1, keepdim=True).clamp(min=1)  # [B,1]
+    t = torch.arange(T, device=pos.device).view(1, T)
+    ahead = torch.minimum(t + _DIFF_STEPS, length - 1)
+    behind = (t - _DIFF_STEPS).clamp(min=0).expand(B, T)
+    dt = ((ahead - behind).clamp(min=1) * STEP_S).to(pos.dtype).unsqueeze(-1)  # [B,T,1]
+    speed = vel.norm(dim=-1)  # [B,T,2]
+    accel = (
+        speed.gather(1, ahead.unsqueeze(-1).expand(B, T, 2)) - speed.gather(1, behind.unsqueeze(-1).expand(B, T, 2))
+    ) / dt
+    rel = pos[:, :, 1] - pos[:, :, 0]
+    rel_vel = vel[:, :, 1] - vel[:, :, 0]
+    closing = -(rel * rel_vel).sum(dim=-1) / rel.norm(dim=-1).clamp(min=0.1)  # [B,T]
+    slow = (speed[..., 1] < speed[..., 0]).long().view(B, T, 1)  # index of the slower car
+    order = torch.cat([slow, 1 - slow], dim=-1)  # [B,T,2]: slower, faster
+    features = [
+        speed.gather(2, order) / _SPEED_UNIT,
+        (accel.gather(2, order) / _ACCEL_UNIT).clamp(-2, 2),
+        (rel_vel.norm(dim=-1) / _SPEED_UNIT).unsqueeze(-1),
+        (closing / _SPEED_UNIT).clamp(-2, 2).unsqueeze(-1),
+    ]
+    return torch.cat(features, dim=-1) * mask.unsqueeze(-1).to(pos.dtype)
+
+
+class KinematicTypes(nn.Module):
+    """The what head of ``types_from_kinematics``: two convolutions over time of :func:`kinematic_signature`
+    (9 steps each, about 1.6 s in all, centred on the step) and a linear map to the type logits. Padded
+    steps read as zeros at every layer, exactly as the convolution's own padding beyond a pair's end."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        H = cfg.hidden
+        self.conv1 = nn.Conv1d(KINEMATIC_TYPE_FEATURES, H, 9, padding=4)
+        self.conv2 = nn.Conv1d(H, H, 9, padding=4)
+        self.out = nn.Linear(H, cfg.n_types)
+
+    def forward(self, signature: Tensor, mask: Tensor) -> Tensor:
+        """Type logits [B,T,C] from ``signature`` [B,T,6] (zero on padded steps) and validity ``mask`` [B,T]."""
+        valid = mask.to(signature.dtype).unsqueeze(1)  # [B,1,T]
+        h = F.gelu(self.conv1(signature.transpose(1, 2))) * valid
+        h = F.gelu(self.conv2(h))
+        return self.out(h.transpose(1, 2))
+
+
+def piecewise_linear(x: Tensor, knots: Tensor, values: Tensor) -> Tensor:
+    """The polyline through (``knots``, ``values``) [K] at ``x`` (any shape), constant outside the knots:
+    ``values_0 + sum_k (values_k+1 - values_k) clamp((x - knots_k) / (knots_k+1 - knots_k), 0, 1)``, a sum
+    of K - 1 ramps (no search, so the exported graph needs no loop)."""
+    ramp = ((x.unsqueeze(-1) - knots[:-1]) / (knots[1:] - knots[:-1])).clamp(0, 1)
+    return values[0] + (ramp * (values[1:] - values[:-1])).sum(dim=-1)
+
+
 class Attention(nn.Module):
     """Multi-head self-attention over the token axis of [N, L, H]; ``allowed`` [N or 1, L, L] masks keys."""
 
@@ -608,7 +692,10 @@ class IDENet(nn.Module):
         H, C = cfg.hidden, cfg.n_types
         self.interaction = Encoder(cfg, causal=False, input_size=cfg.input_size)  # shared feature extractor
         self.when_head = mlp(H, H, 1, cfg.dropout)
-        self.what_head = mlp(2 * H if cfg.types_from_motion else H, H, C, cfg.dropout)
+        if cfg.types_from_kinematics:
+            self.what_head: nn.Module = KinematicTypes(cfg)
+        else:
+            self.what_head = mlp(2 * H if cfg.types_from_motion else H, H, C, cfg.dropout)
         self.whether_head = mlp(2 * H, H, 1, cfg.dropout)
         self.history = Encoder(cfg, causal=True, input_size=cfg.causal_input_size)  # the predictor's
         self.type_extractors = nn.ModuleList(mlp(2 * H, H, H, cfg.dropout) for _ in range(C + 1))
@@ -630,17 +717,28 @@ class IDENet(nn.Module):
         out = {
             "x": x,
             "features": h,
-            "p_whether": torch.sigmoid(cfg.whether_scale * whether_logit + cfg.whether_bias),
+            "p_whether": self.calibrated(whether_logit),
             "whether_logit": whether_logit,
             "p_when": torch.sigmoid(self.when_head(h) + cfg.when_offset).squeeze(-1) * mask,
         }
-        if cfg.types_from_motion:
+        if cfg.types_from_kinematics:
+            signature = kinematic_signature(raw[..., 0:2], raw[..., 2:4], mask)
+            out["p_what"] = torch.softmax(self.what_head(signature, mask), dim=-1)
+        elif cfg.types_from_motion:
             y = self.history(x[..., : cfg.causal_input_size], mask, lengths)  # [B, T, 2, H], causal
             out["history"] = y
             out["p_what"] = torch.softmax(self.what_head(torch.cat([y.mean(dim=2), y.amax(dim=2)], -1)), dim=-1)
         else:
             out["p_what"] = torch.softmax(self.what_head(h), dim=-1)
         return out
+
+    def calibrated(self, whether_logit: Tensor) -> Tensor:
+        """p_whether [B] from the whether head's logit: Platt scaling, then the isotonic map if there is one."""
+        cfg = self.cfg
+        p = torch.sigmoid(cfg.whether_scale * whether_logit + cfg.whether_bias)
+        if not cfg.whether_knots:
+            return p
+        return piecewise_linear(p, p.new_tensor(cfg.whether_knots), p.new_tensor(cfg.whether_values))
 
     def forward(
         self, raw: Tensor, mask: Tensor, angle: Tensor | None = None, mirror: Tensor | None = None

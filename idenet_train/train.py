@@ -32,6 +32,7 @@ from idenet_train.dataset import balanced_index
 from idenet_train.evaluate import (
     evaluate,
     fit_calibration,
+    fit_isotonic,
     fit_when_offset,
     fit_whether_threshold,
     name_types,
@@ -43,8 +44,10 @@ from idenet_train.model import PRESETS, IDENet, ModelConfig
 #: The small preset's loss weights. With the paper's uncertainty weight (0.007, 33x below the prior's)
 #: the uniform type output is a stationary point that a few CPU epochs do not leave (the paper trains 250);
 #: with uncertainty = prior the two terms are exactly minus the mutual information between step and type.
-#: The rotation weight then has to exceed the gain of a confident but orientation-dependent type.
-SMALL_WEIGHTS = LossWeights(uncertainty=0.233, rotation=1.0)
+#: The rotation weight then has to exceed the gain of a confident but orientation-dependent type (kinematic
+#: types are invariant by construction and skip it). The trajectory loss of normalised positions is about
+#: 1e-4: at weight 1 its gradient still moves the what head, and stays far below the when loss's on p_when.
+SMALL_WEIGHTS = LossWeights(traj=1.0, uncertainty=0.233, rotation=1.0)
 
 
 @dataclass
@@ -68,6 +71,10 @@ class TrainConfig:
     # ... of which this share are hard: the cars come within hard_distance_m of each other.
     hard_share: float = 0.5
     hard_distance_m: float = 15.0
+    # Train only the what-types and the trajectory predictor on top of ``init``'s frozen interaction encoder
+    # and whether/when heads (whose figures, calibration and threshold then stay exactly the init's); the
+    # what head is the preset's kind. There is nothing to select on: the last epoch is the run's result.
+    types_only: bool = False
     threads: int = 1  # intra-op threads: on the shared 2-core box, 2 threads ran 10x slower under contention
 
     def to_dict(self) -> dict:
@@ -80,7 +87,7 @@ class TrainConfig:
 
 
 TRAIN_PRESETS: dict[str, Callable[[], TrainConfig]] = {
-    "small": lambda: TrainConfig(mirror=True, negatives_per_positive=1.5, max_len=160, epochs=6),
+    "small": lambda: TrainConfig(mirror=True, negatives_per_positive=1.5, max_len=320, epochs=10),
     # The paper's hyper-parameter appendix (meant for a GPU; runs on CPU, slowly).
     "paper": lambda: TrainConfig(
         model=replace(PRESETS["paper"]),
@@ -184,7 +191,8 @@ def train_step(model: IDENet, batch, cfg: TrainConfig, rng: np.random.Generator)
         mirror2 = torch.from_numpy((rng.random(B) < 0.5).astype(np.float32))
     args = (batch.raw, batch.mask, angle, mirror)
     out = model(*args) if cfg.weights.traj else model.tag(*args)
-    invariance = cfg.weights.rotation and (cfg.random_rotation or cfg.mirror)
+    # kinematic types are invariant by construction: no second pass to compare them with
+    invariance = cfg.weights.rotation and (cfg.random_rotation or cfg.mirror) and not cfg.model.types_from_kinematics
     rotated = model.tag(batch.raw, batch.mask, angle2, mirror2) if invariance else None
     return total_loss(out, rotated, batch.loss_inputs(), cfg.weights)
 
@@ -223,13 +231,22 @@ def train(
     last = load_checkpoint(last_path) if resume and last_path.is_file() else None
     if last is not None:  # its config keeps the scales fitted when the run started
         model = last.model
-    elif init is not None:
-        model = IDENet(init.cfg)
+        if cfg.types_only:
+            freeze_for_types(model)
+    elif init is not None and cfg.types_only:
+        model = types_on_top(init, cfg.model)
+    elif init is not None:  # trained afresh from the raw heads: the fitted offset and calibration start over
+        model = IDENet(replace(init.cfg, when_offset=0.0, whether_scale=1.0, whether_bias=0.0, whether_threshold=0.5))
         model.load_state_dict(init.state_dict())
+    elif cfg.types_only:
+        raise ValueError("types_only trains on top of a model: pass init")
     else:
         model = IDENet(fit_normalization(train_set, cfg.model))
     cfg = replace(cfg, model=model.cfg)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    if cfg.types_only:  # the frozen heads have nothing to learn
+        cfg = replace(cfg, weights=replace(cfg.weights, whether=0.0, when=0.0))
+    trained = [p for p in model.parameters() if p.requires_grad]
+    optimizer = torch.optim.AdamW(trained, lr=cfg.lr, weight_decay=cfg.weight_decay)
     lengths = lengths_of(train_set)
     distances = min_distances(train_set)
     per_epoch = len(epoch_pairs(train_set, cfg, np.random.default_rng(0), distances))
@@ -262,14 +279,18 @@ def train(
                 loss, terms = train_step(model, batch, cfg, rng)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+                torch.nn.utils.clip_grad_norm_(trained, cfg.clip)
                 optimizer.step()
                 scheduler.step()
                 for name, value in {"loss": float(loss.detach()), **terms}.items():
                     sums[name] = sums.get(name, 0.0) + value
                 bar.advance(" ".join(f"{k} {v / n:.3f}" for k, v in sums.items()))
         # types only at the end: selection reads whether and when, and the types' second pass doubles the cost
-        val = evaluate(model, val_set, seed=cfg.seed, whether_from_when=whether_from_when, types=False)
+        val = (
+            {}
+            if cfg.types_only
+            else evaluate(model, val_set, seed=cfg.seed, whether_from_when=whether_from_when, types=False)
+        )
         record = {
             "epoch": epoch + 1,
             "seconds": round(time.perf_counter() - t0, 1),
@@ -280,7 +301,7 @@ def train(
         history.append(record)
         with log_path.open("a") as f:
             f.write(json.dumps(record) + "\n")
-        if validation_score(val) > best_score:
+        if cfg.types_only or validation_score(val) > best_score:
             best_score, best_epoch = validation_score(val), epoch + 1
             save_checkpoint(out_dir / "best.pt", _checkpoint(model, cfg, data, {"val": val, "epoch": epoch + 1}))
         state = {
@@ -322,16 +343,19 @@ def finalize(
     fitted on validation, the validation metrics again, and the type names from training pairs.
 
     Also run on its own (``idenet train --finalize RUN``) to finish a run stopped after any epoch."""
-    val_preds = predict(best.model, val_set)
-    offset, _ = fit_when_offset(val_set, val_preds, best.config.when_offset)
-    scale, bias, threshold = 1.0, 0.0, 0.5
-    if cfg.negatives_per_positive is not None:  # trained off the true base rate: calibrate and pick the cut
-        scale, bias = fit_calibration(val_set, val_preds)
-        logit = val_preds.whether_logit.astype(np.float64)
-        threshold = fit_whether_threshold(val_set, 1 / (1 + np.exp(-(scale * logit + bias))))
-    best.model.cfg = replace(
-        best.config, when_offset=offset, whether_scale=scale, whether_bias=bias, whether_threshold=threshold
-    )
+    if not cfg.types_only:  # a types-only run keeps its init's fitted when offset and calibration
+        val_preds = predict(best.model, val_set)
+        offset, _ = fit_when_offset(val_set, val_preds, best.config.when_offset)
+        fitted: dict = {"when_offset": offset}
+        if cfg.negatives_per_positive is not None:  # trained off the true base rate: calibrate and pick the cut
+            scale, bias = fit_calibration(val_set, val_preds)
+            logit = val_preds.whether_logit.astype(np.float64)
+            platt = 1 / (1 + np.exp(-(scale * logit + bias)))
+            knots, values = fit_isotonic(val_set, platt)
+            p = np.interp(platt, knots, values) if knots else platt
+            fitted |= {"whether_scale": scale, "whether_bias": bias, "whether_knots": knots, "whether_values": values}
+            fitted["whether_threshold"] = fit_whether_threshold(val_set, p)
+        best.model.cfg = replace(best.config, **fitted)
     best.metrics["val_before_offset"] = best.metrics["val"]
     best.metrics["val"] = evaluate(
         best.model, val_set, seed=cfg.seed, whether_from_when=whether_from_when, types=full_eval
@@ -340,6 +364,29 @@ def finalize(
         naming = naming_pairs(train_set, cfg.seed)
         best.type_names, best.metrics["type_signature_train"] = name_types(naming, predict(best.model, naming))
     return best
+
+
+#: What a types-only run leaves as it found it: the interaction encoder and the whether and when heads.
+FROZEN_FOR_TYPES = ("interaction.", "whether_head.", "when_head.")
+
+
+def types_on_top(init: IDENet, preset_model: ModelConfig) -> IDENet:
+    """``init`` with a fresh what head of ``preset_model``'s kind, everything but the what head, the causal
+    encoder and the predictor frozen (:data:`FROZEN_FOR_TYPES`)."""
+    kinds = {flag: getattr(preset_model, flag) for flag in ("types_from_motion", "types_from_kinematics")}
+    model = IDENet(replace(init.cfg, **kinds))
+    kept = {k: v for k, v in init.state_dict().items() if not k.startswith("what_head.")}
+    missing, unexpected = model.load_state_dict(kept, strict=False)
+    if unexpected or any(not k.startswith("what_head.") for k in missing):
+        raise ValueError(f"init does not fit the preset's model: missing {missing}, unexpected {unexpected}")
+    return freeze_for_types(model)
+
+
+def freeze_for_types(model: IDENet) -> IDENet:
+    """Stop the gradients of the parts named in :data:`FROZEN_FOR_TYPES`."""
+    for name, param in model.named_parameters():
+        param.requires_grad_(not name.startswith(FROZEN_FOR_TYPES))
+    return model
 
 
 def _checkpoint(model: IDENet, cfg: TrainConfig, data: dict, metrics: dict, state: dict | None = None) -> Checkpoint:

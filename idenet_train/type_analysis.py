@@ -15,7 +15,7 @@ Definitions:
   ``whether_threshold`` and a window;
   pattern and appearance shares are over those pairs (the ``pattern`` column users see);
 - per step, the *slow car* is the slower of the two, the other the *fast car*; accelerations are the
-  central difference of the speed over ``ACCEL_HALF_SPAN`` steps either side, inside the pair;
+  central difference of the speed over ``evaluate.ACCEL_HALF_SPAN`` steps either side, inside the pair;
 - a step is *yield-like* (one car slows or waits while the other proceeds) when the slow car waits
   (speed below ``WAIT_MPS``) or brakes (below ``BRAKE_MPS2``) while the fast car drives (above
   ``PROCEED_MPS``) without braking;
@@ -34,12 +34,14 @@ from itertools import pairwise
 import numpy as np
 
 from idenet_train.evaluate import (
+    BRAKE_MPS2,
     NAME_MARGIN,
     Predictions,
     name_types,
     predict,
     predicted_windows,
     reflect,
+    step_accelerations,
     window_steps,
 )
 
@@ -49,10 +51,6 @@ ORDER = ("Noticing", "Yielding", "Caution")
 WAIT_MPS = 1.0
 #: A car faster than this (m/s) proceeds.
 PROCEED_MPS = 2.0
-#: An acceleration below this (m/s^2) is braking.
-BRAKE_MPS2 = -0.5
-#: Steps either side of the central difference that gives the acceleration (0.5 s at 100 ms frames).
-ACCEL_HALF_SPAN = 5
 #: Runs of one type shorter than this many steps (0.5 s) are merged into the run before them in the
 #: "merged" transitions and patterns, so that flickers of a step or two are not counted as changes.
 MIN_RUN_STEPS = 5
@@ -109,24 +107,14 @@ def window_types(preds: Predictions, names: Sequence[str], whether_threshold: fl
     )
 
 
-def step_motion(samples, frame_interval_ms: int = 100) -> dict[str, np.ndarray]:
+def step_motion(samples, frame_interval_ms: float = 100) -> dict[str, np.ndarray]:
     """Per step: ``distance_m`` [S], ``rel_speed_mps`` [S], ``speed_mps`` [S,2], ``accel_mps2`` [S,2]."""
     f = samples.features
-    speed = np.linalg.norm(f[:, :, 2:4], axis=-1).astype(np.float64)  # [S,2]
-    accel = np.zeros_like(speed)
-    dt = frame_interval_ms / 1000
-    for i in range(len(samples.offsets) - 1):
-        a, b = int(samples.offsets[i]), int(samples.offsets[i + 1])
-        if b - a < 2:
-            continue
-        t = np.arange(b - a)
-        lo, hi = np.maximum(t - ACCEL_HALF_SPAN, 0), np.minimum(t + ACCEL_HALF_SPAN, b - a - 1)
-        accel[a:b] = (speed[a + hi] - speed[a + lo]) / ((hi - lo)[:, None] * dt)
     return {
         "distance_m": np.linalg.norm(f[:, 0, 0:2] - f[:, 1, 0:2], axis=-1).astype(np.float64),
         "rel_speed_mps": np.linalg.norm(f[:, 0, 2:4] - f[:, 1, 2:4], axis=-1).astype(np.float64),
-        "speed_mps": speed,
-        "accel_mps2": accel,
+        "speed_mps": np.linalg.norm(f[:, :, 2:4], axis=-1).astype(np.float64),
+        "accel_mps2": step_accelerations(samples, frame_interval_ms),
     }
 
 

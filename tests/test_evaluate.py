@@ -102,24 +102,37 @@ def test_type_metrics_count_only_window_steps():
     assert m["rotation_agreement"] == 0.0
 
 
-def test_types_are_named_by_speed_gap_then_relative_speed_with_their_margins():
+def test_types_are_named_by_braking_then_relative_speed_with_their_margins():
     samples = make_samples(3, seed=0, min_len=6, max_len=6)
     f = samples.features
     f[:] = 0
-    # car 1 at distance d with velocity (vx, 0), car 0 at rest or moving: speed gaps 4, 0, 1 m/s
-    for i, (dist, v0, v1) in enumerate([(20.0, 0.0, 4.0), (5.0, 2.0, 2.0), (30.0, -3.0, 4.0)]):
+    # car 1 at distance d with velocity (vx, 0), car 0 at rest or moving; in pair 0 car 1 brakes at 2 m/s^2
+    for i, (dist, v0, v1) in enumerate([(20.0, 0.0, 8.0), (5.0, 2.0, 2.0), (30.0, -3.0, 4.0)]):
         f[6 * i : 6 * i + 6, 1, 0] = dist
         f[6 * i : 6 * i + 6, 0, 2] = v0
-        f[6 * i : 6 * i + 6, 1, 2] = v1
+        f[6 * i : 6 * i + 6, 1, 2] = v1 - (2.0 * 0.1 * np.arange(6) if i == 0 else 0.0)
     when = [np.ones(6)] * 3
     what = [np.tile(np.eye(3)[c], (6, 1)) for c in (2, 0, 1)]  # pair 0 -> type 2, pair 1 -> 0, pair 2 -> 1
     names, signature = name_types(samples, _preds([1, 1, 1], when, what))
-    # type 2 (pair 0): one car waits while the other drives 4 m/s -> Yielding; of the rest, type 0 has relative
-    # speed 0 (Caution) and type 1 relative speed 7 (Noticing)
-    assert names == ["Caution", "Noticing", "Yielding"]
-    assert signature["Yielding"]["speed_gap_mps"] == pytest.approx(4.0)
-    assert signature["Noticing"]["rel_speed_mps"] == pytest.approx(7.0)
-    assert signature["margins"] == {"yielding_speed_gap": pytest.approx(0.75), "caution_rel_speed": pytest.approx(1.0)}
+    # type 2 (pair 0): the faster car brakes -> Noticing; of the rest, type 0 has relative speed 0 (Caution)
+    # and type 1 relative speed 7 (Yielding)
+    assert names == ["Caution", "Yielding", "Noticing"]
+    assert signature["Noticing"]["fast_brakes"] == 1.0 and signature["Caution"]["fast_brakes"] == 0.0
+    assert signature["Yielding"]["rel_speed_mps"] == pytest.approx(7.0)
+    assert signature["margins"] == {"noticing_fast_brakes": 1.0, "caution_rel_speed": pytest.approx(1.0)}
+
+
+def test_step_accelerations_are_central_differences_inside_each_pair():
+    from idenet_train.evaluate import step_accelerations
+
+    samples = make_samples(2, seed=0, min_len=12, max_len=12)
+    samples.features[:, :, 2:4] = 0
+    samples.features[:12, 0, 2] = 10 - 1.5 * 0.1 * np.arange(12)  # pair 0, car 0: -1.5 m/s^2
+    samples.features[12:, 1, 3] = 3.0 + 0.1 * np.arange(12)  # pair 1, car 1: +1 m/s^2
+    accel = step_accelerations(samples)
+    assert accel[:12, 0] == pytest.approx(np.full(12, -1.5), abs=1e-5)  # one-sided at both ends as inside
+    assert accel[12:, 1] == pytest.approx(np.full(12, 1.0), abs=1e-5)  # the jump between pairs never enters
+    assert np.abs(accel[:12, 1]).max() == 0.0
 
 
 @pytest.fixture(scope="module")
@@ -175,3 +188,20 @@ def test_a_dataset_root_is_refused_with_what_to_run(tmp_path):
     result = _cli("train", "--data", str(tmp_path), "--out", "x")
     assert result.exit_code == 1
     assert "run `idenet label" in result.output
+
+
+def test_the_isotonic_map_puts_every_bin_on_its_positive_rate_where_platt_cannot():
+    from idenet_train.evaluate import calibration_error, fit_isotonic
+
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 1, 20000)
+    truth = np.where(p < 0.5, 0.5 * p, 0.25 + 1.5 * (p - 0.5))  # a kink no sigmoid of p follows
+    samples = make_samples(len(p))
+    samples.whether[:] = (rng.uniform(0, 1, len(p)) < truth).astype(samples.whether.dtype)
+    knots, values = fit_isotonic(samples, p)
+    assert knots[0] == 0.0 and knots[-1] == 1.0 and np.all(np.diff(values) > 0)  # strictly increasing
+    mapped = np.interp(p, knots, values)
+    before = calibration_error(samples.whether, p)["bins"]
+    after = calibration_error(samples.whether, mapped)["bins"]
+    assert max(abs(q - rate) for q, rate, _ in before) > 0.1
+    assert max(abs(q - rate) for q, rate, _ in after) < 0.03

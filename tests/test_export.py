@@ -94,7 +94,17 @@ def test_metadata_carries_what_inference_needs(exported: tuple[Path, Path]) -> N
     assert json.loads(props["idenet.inputs"])["raw"]["shape"] == ["batch", "time", 2, 7]
 
 
-@pytest.mark.parametrize("inputs", [{}, extra_inputs(PRESETS["small"])], ids=["paper-inputs", "small-inputs"])
+#: The shipped kind of model: the small preset's inputs, kinematic types and an isotonic calibration.
+SHIPPED_KIND = extra_inputs(PRESETS["small"]) | {
+    "types_from_kinematics": True,
+    "whether_knots": [0.0, 0.3, 1.0],
+    "whether_values": [0.01, 0.6, 0.9],
+}
+
+
+@pytest.mark.parametrize(
+    "inputs", [{}, extra_inputs(PRESETS["small"]), SHIPPED_KIND], ids=["paper-inputs", "small-inputs", "shipped-kind"]
+)
 @pytest.mark.parametrize("variant", ["mixed", "lstm", "transformer"])
 def test_onnxruntime_matches_torch_for_every_variant(
     variant: str, inputs: dict, tmp_path: Path, scene_file: Path

@@ -104,8 +104,9 @@ def test_total_loss_weights_terms_and_skips_zero_weights():
         "future": torch.zeros(B, T, 2, k, 2),
         "x": torch.zeros(B, T, 2, 6),
     }
-    batch = LossInputs(torch.ones(B, T, dtype=torch.bool), torch.tensor([1, 0]), torch.tensor([0, -1]),
-                       torch.tensor([1, -1]))
+    batch = LossInputs(
+        torch.ones(B, T, dtype=torch.bool), torch.tensor([1, 0]), torch.tensor([0, -1]), torch.tensor([1, -1])
+    )
     total, terms = total_loss(out, out, batch, LossWeights(prior=0.0))
     assert "prior" not in terms
     expected = 0.233 * math.log(2) * 2 + 0.007 * 0.0 + 0.007 * math.log(3) + 0.023 * 0.0

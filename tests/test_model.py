@@ -6,12 +6,27 @@ import pytest
 import torch
 
 from idenet_train.labels import LabelConfig
-from idenet_train.model import PRESETS, VARIANTS, IDENet, ModelConfig, extra_inputs, path_features, preprocess
+from idenet_train.model import (
+    PRESETS,
+    VARIANTS,
+    IDENet,
+    ModelConfig,
+    extra_inputs,
+    kinematic_signature,
+    path_features,
+    piecewise_linear,
+    preprocess,
+)
 
 torch.manual_seed(0)
 
 #: The paper's inputs and the small preset's (its extra inputs: model.EXTRA_INPUTS).
-INPUTS = pytest.mark.parametrize("inputs", [{}, extra_inputs(PRESETS["small"])], ids=["paper-inputs", "small-inputs"])
+#: The small preset's inputs also with its kinematic what head.
+INPUTS = pytest.mark.parametrize(
+    "inputs",
+    [{}, extra_inputs(PRESETS["small"]), extra_inputs(PRESETS["small"]) | {"types_from_kinematics": True}],
+    ids=["paper-inputs", "small-inputs", "small-kinematic-types"],
+)
 
 
 def _model(variant: str = "mixed", **kw) -> IDENet:
@@ -215,3 +230,69 @@ def test_rotation_of_the_input_is_the_angle_argument():
 def test_invalid_configs_are_rejected_with_a_clear_message(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ModelConfig(**kwargs)
+
+
+def _two_cars(T: int = 40) -> tuple[torch.Tensor, torch.Tensor]:
+    """Car 0 drives east at 10 m/s; car 1 drives north towards car 0's path, braking at 2 m/s^2 from 8 m/s."""
+    t = torch.arange(T, dtype=torch.float32) * 0.1
+    raw = torch.zeros(1, T, 2, 7)
+    raw[0, :, 0, 0], raw[0, :, 0, 2], raw[0, :, 0, 4] = 10 * t, 10.0, 1.0
+    speed1 = 8 - 2 * t
+    raw[0, :, 1, 0], raw[0, :, 1, 1] = 30.0, -40 + 8 * t - t**2
+    raw[0, :, 1, 3], raw[0, :, 1, 5] = speed1, 1.0
+    raw[..., 6] = 1.8
+    return raw, torch.ones(1, T, dtype=torch.bool)
+
+
+def test_kinematic_signature_reads_speeds_accelerations_and_closing_speed_slower_car_first():
+    raw, mask = _two_cars()
+    sig = kinematic_signature(raw[..., 0:2], raw[..., 2:4], mask)[0]  # [T, 6]
+    step = 10  # t = 1 s: car 1 at 6 m/s is the slower
+    assert sig[step, 0].item() == pytest.approx(0.6) and sig[step, 1].item() == pytest.approx(1.0)
+    assert sig[step, 2].item() == pytest.approx(-2 / 3, abs=1e-4) and sig[step, 3].item() == pytest.approx(0.0)
+    assert sig[step, 4].item() == pytest.approx((10**2 + 6**2) ** 0.5 / 10, abs=1e-5)
+    rel = raw[0, step, 1, :2] - raw[0, step, 0, :2]
+    closing = -(rel @ (raw[0, step, 1, 2:4] - raw[0, step, 0, 2:4])) / rel.norm()
+    assert sig[step, 5].item() == pytest.approx(closing.item() / 10, abs=1e-5)
+    assert sig[0, 2].item() == pytest.approx(-2 / 3, abs=1e-4)  # one-sided at the pair's first step
+
+
+def test_kinematic_types_ignore_rotation_mirror_image_translation_and_the_order_of_the_cars():
+    model = _model(types_from_kinematics=True)
+    raw, mask = _two_cars()
+    base = model.tag(raw, mask)["p_what"]
+    moved = raw.clone()
+    moved[..., 0:2] += torch.tensor([1000.0, -500.0])
+    mirrored = torch.tensor([0.0, 1.0])  # y -> -y, with vy and sin(psi)
+    for angle, mirror, scene in ((torch.tensor([2.0]), None, raw), (None, mirrored[1:], raw), (None, None, moved)):
+        out = model.tag(scene, mask, angle, mirror)["p_what"]
+        assert (out - base).abs().max().item() < 1e-5
+    assert (model.tag(raw.flip(2), mask)["p_what"] - base).abs().max().item() < 1e-5
+    flipped = raw.clone()
+    flipped[..., [1, 3, 5]] *= -1  # the mirror image in the recording's own coordinates
+    assert (model.tag(flipped, mask)["p_what"] - base).abs().max().item() < 1e-5
+
+
+def test_kinematic_types_never_read_positions_beyond_the_direction_between_the_cars():
+    model = _model(types_from_kinematics=True)
+    raw, mask = _two_cars()
+    farther = raw.clone()
+    farther[..., 1, 0] += 200.0  # car 1 200 m further east: every velocity the same, the direction nearly
+    assert (model.tag(farther, mask)["p_what"] - model.tag(raw, mask)["p_what"]).abs().max().item() < 0.02
+
+
+def test_piecewise_linear_is_numpys_interp_and_constant_outside_the_knots():
+    import numpy as np
+
+    knots, values = [0.0, 0.2, 0.5, 1.0], [0.01, 0.1, 0.7, 0.99]
+    x = torch.linspace(-0.5, 1.5, 101)
+    got = piecewise_linear(x, torch.tensor(knots), torch.tensor(values))
+    assert np.allclose(got.numpy(), np.interp(x.numpy(), knots, values), atol=1e-6)
+
+
+def test_the_isotonic_map_is_part_of_p_whether_and_a_model_without_one_keeps_platt():
+    model = _model(**extra_inputs(PRESETS["small"]))
+    raw, mask = _raw(4, 12), torch.ones(4, 12, dtype=torch.bool)
+    platt = model.tag(raw, mask)["p_whether"]
+    model.cfg.whether_knots, model.cfg.whether_values = [0.0, 1.0], [0.2, 0.4]
+    assert torch.allclose(model.tag(raw, mask)["p_whether"], 0.2 + 0.2 * platt, atol=1e-6)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -158,3 +159,31 @@ def test_paper_preset_matches_the_appendix():
 def test_unknown_preset_is_rejected():
     with pytest.raises(ValueError, match="unknown config"):
         preset("huge")
+
+
+def test_fine_tuning_starts_from_the_weights_and_refits_the_calibration(data, two_epochs, tmp_path):
+    _, result = two_epochs
+    start = copy.deepcopy(result.best.model)
+    start.cfg.whether_bias, start.cfg.when_offset = -3.0, 2.0  # as a finalized model carries them
+    one = replace(TINY, epochs=1, lr=1e-9)  # no step of note: the weights stay the start's
+    tuned = train(*data, one, tmp_path, init=start, progress=False).best
+    assert tuned.config.pos_scale == start.cfg.pos_scale
+    before, after = start.state_dict(), tuned.model.state_dict()
+    assert max((before[k] - after[k]).abs().max().item() for k in before) < 1e-5
+    assert tuned.config.when_offset != 2.0 and tuned.config.whether_bias == 0.0  # refitted from the raw heads
+
+
+def test_types_only_trains_a_fresh_kinematic_what_head_and_leaves_whether_and_when_as_they_were(data, tmp_path):
+    base = replace(TINY, model=replace(TINY.model, **extra_inputs(PRESETS["small"])))
+    start = train(*data, base, tmp_path / "base", progress=False).best.model
+    cfg = replace(base, epochs=1, types_only=True, model=replace(base.model, types_from_kinematics=True))
+    result = train(*data, cfg, tmp_path / "types", init=start, progress=False).best
+    model = result.model
+    assert model.cfg.types_from_kinematics and model.cfg.when_offset == start.cfg.when_offset
+    batch = make_batch(data[1], np.arange(6))
+    a, b = start.tag(batch.raw, batch.mask), model.tag(batch.raw, batch.mask)
+    assert torch.equal(a["p_whether"], b["p_whether"]) and torch.equal(a["p_when"], b["p_when"])
+    assert not torch.allclose(a["p_what"], b["p_what"])
+    assert sorted(result.type_names) == ["Caution", "Noticing", "Yielding"]
+    with pytest.raises(ValueError, match="pass init"):
+        train(*data, cfg, tmp_path / "none", progress=False)

@@ -185,15 +185,17 @@ class _MotionTyper(torch.nn.Module):
 
 
 def _typed_scenes(seed: int):
-    """Pairs of three kinds: one car waits beside one at 8 m/s, two cars crossing at 6 m/s, both at 2 m/s."""
+    """Pairs of three kinds: one car waits beside one at 8 m/s, two cars crossing that brake from 7 to 5 m/s,
+    both at 2 m/s."""
     rng = np.random.default_rng(seed)
     samples = make_samples(6, min_len=20, max_len=20)
     for i in range(6):
         v = rng.uniform(0.9, 1.1)
-        speeds = [(0.2, 8 * v), (6 * v, 6 * v), (2 * v, 2 * v)][i % 3]
-        f = _pair(np.full(20, speeds[0]), np.full(20, speeds[1]))
-        if i % 3 == 1:  # crossing at right angles: relative speed 6 sqrt(2)
-            f[:, 1, 2:4] = [0, speeds[1]]
+        braking = np.linspace(7 * v, 5 * v, 20)  # -1 m/s^2
+        speeds = [(np.full(20, 0.2), np.full(20, 8 * v)), (braking, braking), (np.full(20, 2 * v),) * 2][i % 3]
+        f = _pair(*speeds)
+        if i % 3 == 1:  # crossing at right angles: relative speed 5 to 7 sqrt(2)
+            f[:, 1, 2:4] = np.stack([np.zeros(20), braking], axis=1)
         samples.features[20 * i : 20 * i + 20] = f
     return samples
 
@@ -204,6 +206,7 @@ def test_names_by_split_agree_with_their_margins():
     assert result["agree"] and result["stable"]
     assert result["min_margin"] >= 0.2
     signature = result["splits"]["test"]["signature"]
+    assert signature["Noticing"]["fast_brakes"] == 1.0 and signature["Yielding"]["fast_brakes"] == 0.0
     assert signature["Yielding"]["speed_gap_mps"] == pytest.approx(7.8, abs=0.5)
 
 
@@ -211,7 +214,7 @@ SIGNATURE = {
     "Noticing": {"distance_m": 24.0, "rel_speed_mps": 7.5, "speed_gap_mps": 1.0, "steps": 900},
     "Yielding": {"distance_m": 14.0, "rel_speed_mps": 6.0, "speed_gap_mps": 5.0, "steps": 2000},
     "Caution\x1b[31m": {"distance_m": 9.0, "rel_speed_mps": 2.5, "speed_gap_mps": 1.5, "steps": 700},
-    "margins": {"yielding_speed_gap": 0.7, "caution_rel_speed": 0.667},
+    "margins": {"noticing_fast_brakes": 0.7, "caution_rel_speed": 0.667},
 }
 
 
@@ -238,7 +241,7 @@ def test_the_names_signatures_travel_in_the_metadata_and_print_escaped(tmp_path)
     lines = info.describe()
     assert "  yielding: distance_m 14, rel_speed_mps 6, speed_gap_mps 5, steps 2000" in lines
     assert "  caution\\x1b[31m: distance_m 9, rel_speed_mps 2.5, speed_gap_mps 1.5, steps 700" in lines
-    assert "  margins: caution_rel_speed 0.667, yielding_speed_gap 0.7" in lines  # JSON keys sorted
+    assert "  margins: caution_rel_speed 0.667, noticing_fast_brakes 0.7" in lines  # JSON keys sorted
     assert not any("\x1b" in line for line in lines)
     # a model exported before the signatures were stored still reads, without them
     props = build_metadata(_named_checkpoint(tmp_path / "c.pt"))
