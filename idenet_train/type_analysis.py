@@ -413,6 +413,33 @@ def robustness(model, samples, seed: int = 0, noise_m: float = 0.1, batch_size: 
     return out
 
 
+def trajectory_gain(model, samples, batch_size: int = 64) -> dict:
+    """What the types buy the paper's downstream task: the trajectory predictor's error (the training loss,
+    mean squared displacement error in normalised units) on ``samples`` with each step's type probabilities,
+    and with every step given the batch's mean type probabilities instead (the same decoders, no per-step
+    type). ``gain`` is the share of the error the per-step types remove."""
+    import torch
+
+    from idenet_train.batching import lengths_of, make_batch, sequential_batches
+    from idenet_train.losses import traj_loss
+
+    model.eval()
+    sums, steps = np.zeros(2), 0
+    with torch.no_grad():
+        for index in sequential_batches(lengths_of(samples), batch_size):
+            batch = make_batch(samples, index)
+            mask = batch.mask.bool()
+            out = model.tag(batch.raw, batch.mask)
+            mean = out["p_what"][mask].mean(dim=0).expand_as(out["p_what"])
+            n = int(mask.sum())
+            for k, p_what in enumerate((out["p_what"], mean)):
+                future = model.predict(out["x"], mask, out["p_when"], p_what)
+                sums[k] += float(traj_loss(future, out["x"][..., :2], mask)) * n
+            steps += n
+    typed, mean = sums / max(steps, 1)
+    return {"error_with_types": typed, "error_mean_types": mean, "gain": float(1 - typed / mean) if mean else None}
+
+
 def share_gap(train: dict[str, float], test: dict[str, float]) -> dict:
     """The largest difference between the train and test type shares, and whether it is within
     :data:`SHARE_GAP`."""

@@ -230,6 +230,9 @@ def run_type_check(
     }
     log(f"robustness on {len(sub['test'])} test pairs (four passes of the model)")
     robust = type_analysis.robustness(ckpt.model, sub["test"], seed, noise_m)
+    positives = sub["test"].subset(np.flatnonzero(sub["test"].whether == 1))
+    log(f"trajectory error with and without per-step types on {len(positives)} interacting test pairs")
+    trajectory = type_analysis.trajectory_gain(ckpt.model, positives)
     type_names = list(ckpt.type_names)
     if type_names[0].startswith("type_"):  # an intermediate epoch's checkpoint: training's rule on train
         type_names = names["splits"]["train"]["names"]
@@ -243,6 +246,7 @@ def run_type_check(
         "type_names": type_names,
         "names": names,
         "robustness": robust,
+        "trajectory": trajectory,
         "type_shares": shares,
         "share_gap": type_analysis.share_gap(shares["train"], shares["test"]),
     }
@@ -268,6 +272,11 @@ def type_check_lines(result: dict) -> list[str]:
             f"{kind:>8} agreement {_share(entry['agreement'])} over {robust['window_steps']:,} window steps "
             f"(>= {entry['target']:.2f}): {mark[entry['met']]}"
         )
+    traj = result["trajectory"]
+    lines.append(
+        f"trajectory error with per-step types {traj['error_with_types']:.3g}, with their mean "
+        f"{traj['error_mean_types']:.3g}: the types remove {_share(traj['gain'])} of it"
+    )
     gap = result["share_gap"]
     shares = "; ".join(
         f"{split} " + ", ".join(f"{n} {v:.3f}" for n, v in values.items())

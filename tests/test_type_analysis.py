@@ -307,3 +307,17 @@ def load_samples_steps(cache, split) -> int:
     from idenet_train.dataset import load_samples
 
     return load_samples(cache, None, split).offsets[-1]
+
+
+def test_trajectory_gain_is_zero_when_every_type_has_the_same_decoder():
+    torch.manual_seed(0)
+    model = IDENet(ModelConfig(hidden=16, heads=2, blocks=1, pos_scale=20.0, vel_scale=5.0, types_from_kinematics=True))
+    samples = make_samples(6, min_len=20, max_len=30)
+    differing = ta.trajectory_gain(model, samples)
+    assert differing["error_with_types"] > 0 and differing["gain"] != 0.0
+    with torch.no_grad():
+        for g in model.type_extractors[1:]:  # every type decodes like the no-interaction decoder
+            g.load_state_dict(model.type_extractors[0].state_dict())
+    same = ta.trajectory_gain(model, samples)
+    assert same["gain"] == pytest.approx(0.0, abs=1e-5)
+    assert same["error_with_types"] == pytest.approx(same["error_mean_types"], rel=1e-5)
