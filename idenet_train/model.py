@@ -722,8 +722,8 @@ class IDENet(nn.Module):
             "p_when": torch.sigmoid(self.when_head(h) + cfg.when_offset).squeeze(-1) * mask,
         }
         if cfg.types_from_kinematics:
-            signature = kinematic_signature(raw[..., 0:2], raw[..., 2:4], mask)
-            out["p_what"] = torch.softmax(self.what_head(signature, mask), dim=-1)
+            out["kinematics"] = kinematic_signature(raw[..., 0:2], raw[..., 2:4], mask)  # [B, T, 6]
+            out["p_what"] = torch.softmax(self.what_head(out["kinematics"], mask), dim=-1)
         elif cfg.types_from_motion:
             y = self.history(x[..., : cfg.causal_input_size], mask, lengths)  # [B, T, 2, H], causal
             out["history"] = y

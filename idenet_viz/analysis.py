@@ -115,14 +115,16 @@ def collect_steps(
 
 
 def what_features(out: dict):
-    """The per-step input of the what head [B,T,·] from :meth:`IDENet.tag`'s outputs: with
-    ``types_from_motion`` the causal motion encoder pooled over the agents (mean and max), else the
-    interaction encoder's pair features."""
+    """The per-step features the what head reads: with ``types_from_kinematics`` the kinematic signature
+    (:func:`idenet_train.model.kinematic_signature`), with ``types_from_motion`` the causal motion encoder
+    pooled over the agents (mean and max), else the interaction encoder's pair features."""
     import torch
 
+    if "kinematics" in out:
+        return out["kinematics"]
     if "history" in out:
         y = out["history"]  # [B,T,2,H]
-        return torch.cat([y.mean(dim=2), y.amax(dim=2)], -1)
+        return torch.cat([y.mean(dim=2), y.amax(dim=2)], dim=-1)
     return out["features"]
 
 

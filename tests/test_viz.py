@@ -316,8 +316,9 @@ def test_pruned_pair_without_window_is_drawn(tmp_path):
 
 
 def test_tsne_features_are_what_the_what_head_reads():
-    """With types_from_motion the what head reads the causal encoder (mean and max over agents, 2H wide),
-    else the pair features (H wide); the t-SNE embeds exactly that input."""
+    """With types_from_motion the what head reads the causal encoder (mean and max over agents, 2H wide), with
+    types_from_kinematics the kinematic signature (6 wide), else the pair features (H wide); the t-SNE embeds
+    exactly that input."""
     torch = pytest.importorskip("torch")
     from idenet_train.model import IDENet, ModelConfig
     from idenet_viz.analysis import collect_steps
@@ -330,3 +331,6 @@ def test_tsne_features_are_what_the_what_head_reads():
         steps = collect_steps(model, samples, ["Noticing", "Yielding", "Caution"], with_features=True)
         assert steps.features.shape == (48, width)
         assert model.what_head[0].in_features == width
+    model = IDENet(ModelConfig(hidden=16, heads=2, when_offset=10.0, types_from_kinematics=True)).eval()
+    steps = collect_steps(model, samples, ["Noticing", "Yielding", "Caution"], with_features=True)
+    assert steps.features.shape == (48, 6) and model.what_head.conv1.in_channels == 6  # the kinematic signature
