@@ -388,6 +388,36 @@ def fit_isotonic(samples, p_whether: np.ndarray, bin_pairs: int = ISOTONIC_BIN_P
     return knots[keep].tolist(), values[keep].tolist()
 
 
+#: Temperatures of the type logits tried by :func:`fit_what_temperature`, and the float32 rounding a type
+#: probability may show against float64 at the chosen one (the export's parity tolerance is 1e-5).
+WHAT_TEMPERATURES = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 70.0, 100.0, 200.0)
+WHAT_ROUNDING = 5e-6
+
+
+def fit_what_temperature(model: IDENet, samples, batch_size: int = 64) -> float:
+    """The smallest of :data:`WHAT_TEMPERATURES` at which the model in float32 moves no type probability on
+    ``samples`` by more than :data:`WHAT_ROUNDING` from the same model in float64 (``ModelConfig.
+    what_temperature``; the largest when none does). The types (argmax) are the same at every temperature."""
+    import copy
+
+    import torch
+
+    wide = copy.deepcopy(model).double().eval()
+    model.eval()
+    worst = np.zeros(len(WHAT_TEMPERATURES))
+    with torch.no_grad():
+        for index in sequential_batches(lengths_of(samples), batch_size):
+            batch = make_batch(samples, index)
+            mask = batch.mask.bool()
+            narrow = model.tag(batch.raw, batch.mask)["what_logits"].double()
+            exact = wide.tag(batch.raw.double(), batch.mask)["what_logits"]
+            for k, temperature in enumerate(WHAT_TEMPERATURES):
+                moved = torch.softmax(narrow / temperature, -1) - torch.softmax(exact / temperature, -1)
+                worst[k] = max(worst[k], float(moved.abs()[mask].max()) if mask.any() else 0.0)
+    fine = np.flatnonzero(worst <= WHAT_ROUNDING)
+    return WHAT_TEMPERATURES[int(fine[0]) if len(fine) else -1]
+
+
 def fit_whether_threshold(samples, p_whether: np.ndarray) -> float:
     """The cut on (calibrated) ``p_whether`` with the best every-pair F1 on ``samples`` (validation): cuts
     0.20..0.80 by 0.01, ties to the one nearest 0.5."""

@@ -97,6 +97,10 @@ class ModelConfig:
     # The pair interacts when the calibrated p_whether exceeds this (set on validation to the cut of the best
     # every-pair F1; 0.5 maximises accuracy, not F1). It travels in the ONNX metadata as thresholds.whether.
     whether_threshold: float = 0.5
+    # The type logits are divided by this before the softmax (set after training, evaluate.fit_what_temperature):
+    # a head trained to confident types has logits in the thousands, where float32 rounding of its input
+    # alone moves a probability near a type boundary by 1e-4; the argmax, the type, never changes.
+    what_temperature: float = 1.0
     # Added to the when head's logit; set after training on the validation split (evaluate.fit_when_offset)
     # so that windows read at the fixed threshold p_when > 0.5 score best there.
     when_offset: float = 0.0
@@ -723,13 +727,15 @@ class IDENet(nn.Module):
         }
         if cfg.types_from_kinematics:
             out["kinematics"] = kinematic_signature(raw[..., 0:2], raw[..., 2:4], mask)  # [B, T, 6]
-            out["p_what"] = torch.softmax(self.what_head(out["kinematics"], mask), dim=-1)
+            logits = self.what_head(out["kinematics"], mask)
         elif cfg.types_from_motion:
             y = self.history(x[..., : cfg.causal_input_size], mask, lengths)  # [B, T, 2, H], causal
             out["history"] = y
-            out["p_what"] = torch.softmax(self.what_head(torch.cat([y.mean(dim=2), y.amax(dim=2)], -1)), dim=-1)
+            logits = self.what_head(torch.cat([y.mean(dim=2), y.amax(dim=2)], -1))
         else:
-            out["p_what"] = torch.softmax(self.what_head(h), dim=-1)
+            logits = self.what_head(h)
+        out["what_logits"] = logits
+        out["p_what"] = torch.softmax(logits / cfg.what_temperature, dim=-1)
         return out
 
     def calibrated(self, whether_logit: Tensor) -> Tensor:

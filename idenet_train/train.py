@@ -33,6 +33,7 @@ from idenet_train.evaluate import (
     evaluate,
     fit_calibration,
     fit_isotonic,
+    fit_what_temperature,
     fit_when_offset,
     fit_whether_threshold,
     name_types,
@@ -355,6 +356,10 @@ def finalize(
             p = np.interp(platt, knots, values) if knots else platt
             fitted |= {"whether_scale": scale, "whether_bias": bias, "whether_knots": knots, "whether_values": values}
             fitted["whether_threshold"] = fit_whether_threshold(val_set, p)
+        positives = np.flatnonzero(val_set.whether == 1)
+        if len(positives) > 600:
+            positives = np.sort(np.random.default_rng(cfg.seed).choice(positives, 600, replace=False))
+        fitted["what_temperature"] = fit_what_temperature(best.model, val_set.subset(positives))
         best.model.cfg = replace(best.config, **fitted)
     best.metrics["val_before_offset"] = best.metrics["val"]
     best.metrics["val"] = evaluate(

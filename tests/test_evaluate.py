@@ -9,6 +9,7 @@ import pytest
 from idenet_cli.main import _register, app
 from typer.testing import CliRunner
 
+from idenet_train.batching import make_batch
 from idenet_train.checkpoint import load_checkpoint
 from idenet_train.dataset import save_samples
 from idenet_train.evaluate import (
@@ -205,3 +206,26 @@ def test_the_isotonic_map_puts_every_bin_on_its_positive_rate_where_platt_cannot
     after = calibration_error(samples.whether, mapped)["bins"]
     assert max(abs(q - rate) for q, rate, _ in before) > 0.1
     assert max(abs(q - rate) for q, rate, _ in after) < 0.03
+
+
+def test_the_type_temperature_is_one_for_a_soft_head_and_rises_for_a_sharp_one_without_changing_a_type():
+    import torch
+
+    from idenet_train.evaluate import fit_what_temperature
+    from idenet_train.model import IDENet, ModelConfig
+
+    torch.manual_seed(0)
+    model = IDENet(ModelConfig(hidden=16, heads=2, blocks=1, pos_scale=20.0, vel_scale=5.0, types_from_kinematics=True))
+    samples = make_samples(8, seed=3, min_len=30, max_len=40)
+    speeds = samples.features[:, :, 2:4]
+    speeds += np.random.default_rng(0).normal(0, 1.0, speeds.shape).astype(np.float32)  # jittery, as recorded
+    assert fit_what_temperature(model, samples) == 1.0
+    with torch.no_grad():  # 1,000 times sharper, as training to confident types makes it
+        model.what_head.conv1.weight.mul_(1e3**0.5)
+        model.what_head.out.weight.mul_(1e3**0.5)
+    sharp = fit_what_temperature(model, samples)
+    assert sharp > 1.0
+    batch = make_batch(samples, np.arange(8))
+    before = model.tag(batch.raw, batch.mask)["p_what"].argmax(-1)
+    model.cfg.what_temperature = sharp
+    assert torch.equal(model.tag(batch.raw, batch.mask)["p_what"].argmax(-1), before)
