@@ -170,4 +170,4 @@ def test_the_shipped_checkpoint_loads_with_weights_only():
     from idenet_train.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(Path(__file__).resolve().parents[1] / "models" / "idenet.pt")
-    assert ckpt.type_names == ["Caution", "Yielding", "Noticing"] and ckpt.frame_interval_ms == 100
+    assert ckpt.type_names == ["Yielding", "Noticing", "Caution"] and ckpt.frame_interval_ms == 100
