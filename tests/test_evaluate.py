@@ -165,6 +165,13 @@ def test_train_then_evaluate_commands_write_checkpoint_and_json(cache, tmp_path)
     assert 0.0 <= metrics["test"]["whether_acc"] <= 1.0
     assert metrics["when_offset"] == load_checkpoint(out / "best.pt").config.when_offset
     assert "longest run of p_when > 0.5" in result.output
+    types = tmp_path / "types"
+    args = ("train", "--data", str(cache), "--scenario", "FT", "--init", str(out / "best.pt"), "--types-only")
+    result = _cli(*args, "--epochs", "1", "--out", str(types))
+    assert result.exit_code == 0, result.output
+    before, after = load_checkpoint(out / "best.pt"), load_checkpoint(types / "best.pt")
+    assert after.config.whether_bias == before.config.whether_bias  # the init's calibration, untouched
+    assert after.data["init"] == str(out / "best.pt")
 
 
 @pytest.mark.parametrize(
@@ -173,6 +180,8 @@ def test_train_then_evaluate_commands_write_checkpoint_and_json(cache, tmp_path)
         (["train", "--data", "nowhere", "--out", "x"], "no such label cache"),
         (["train", "--data", "{cache}", "--scenario", "XX", "--out", "x"], "scenario 'XX' is not in"),
         (["train", "--data", "{cache}", "--config", "huge", "--out", "x"], "unknown config"),
+        (["train", "--data", "{cache}", "--types-only", "--out", "x"], "--types-only trains on top of a model"),
+        (["train", "--data", "{cache}", "--init", "missing.pt", "--out", "x"], "--init: missing.pt does not exist"),
         (["evaluate", "missing.pt", "--data", "{cache}"], "no such checkpoint"),
         (["evaluate", "missing.pt", "--split", "dev"], "--split must be"),
     ],
