@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import torch
 import torch.nn.functional as F
@@ -132,6 +132,24 @@ class ModelConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def unfitted(self) -> ModelConfig:
+        """This config with everything fitted on validation after training (:data:`FITTED_AFTER_TRAINING`)
+        back at its default: a model trained further is fitted afresh."""
+        default = ModelConfig()
+        return replace(self, **{name: getattr(default, name) for name in FITTED_AFTER_TRAINING})
+
+
+#: The fields ``train.finalize`` fits on validation after the last epoch.
+FITTED_AFTER_TRAINING = (
+    "whether_scale",
+    "whether_bias",
+    "whether_knots",
+    "whether_values",
+    "whether_threshold",
+    "what_temperature",
+    "when_offset",
+)
 
 
 PRESETS: dict[str, ModelConfig] = {

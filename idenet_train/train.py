@@ -236,8 +236,8 @@ def train(
             freeze_for_types(model)
     elif init is not None and cfg.types_only:
         model = types_on_top(init, cfg.model)
-    elif init is not None:  # trained afresh from the raw heads: the fitted offset and calibration start over
-        model = IDENet(replace(init.cfg, when_offset=0.0, whether_scale=1.0, whether_bias=0.0, whether_threshold=0.5))
+    elif init is not None:  # trained afresh from the raw heads: what was fitted after training starts over
+        model = IDENet(init.cfg.unfitted())
         model.load_state_dict(init.state_dict())
     elif cfg.types_only:
         raise ValueError("types_only trains on top of a model: pass init")
@@ -344,10 +344,10 @@ def finalize(
     fitted on validation, the validation metrics again, and the type names from training pairs.
 
     Also run on its own (``idenet train --finalize RUN``) to finish a run stopped after any epoch."""
+    fitted: dict = {}
     if not cfg.types_only:  # a types-only run keeps its init's fitted when offset and calibration
         val_preds = predict(best.model, val_set)
-        offset, _ = fit_when_offset(val_set, val_preds, best.config.when_offset)
-        fitted: dict = {"when_offset": offset}
+        fitted["when_offset"], _ = fit_when_offset(val_set, val_preds, best.config.when_offset)
         if cfg.negatives_per_positive is not None:  # trained off the true base rate: calibrate and pick the cut
             scale, bias = fit_calibration(val_set, val_preds)
             logit = val_preds.whether_logit.astype(np.float64)
@@ -356,11 +356,11 @@ def finalize(
             p = np.interp(platt, knots, values) if knots else platt
             fitted |= {"whether_scale": scale, "whether_bias": bias, "whether_knots": knots, "whether_values": values}
             fitted["whether_threshold"] = fit_whether_threshold(val_set, p)
-        positives = np.flatnonzero(val_set.whether == 1)
-        if len(positives) > 600:
-            positives = np.sort(np.random.default_rng(cfg.seed).choice(positives, 600, replace=False))
-        fitted["what_temperature"] = fit_what_temperature(best.model, val_set.subset(positives))
-        best.model.cfg = replace(best.config, **fitted)
+    positives = np.flatnonzero(val_set.whether == 1)  # every run has a what head whose temperature to fit
+    if len(positives) > 600:
+        positives = np.sort(np.random.default_rng(cfg.seed).choice(positives, 600, replace=False))
+    fitted["what_temperature"] = fit_what_temperature(best.model, val_set.subset(positives))
+    best.model.cfg = replace(best.config, **fitted)
     best.metrics["val_before_offset"] = best.metrics["val"]
     best.metrics["val"] = evaluate(
         best.model, val_set, seed=cfg.seed, whether_from_when=whether_from_when, types=full_eval
@@ -379,7 +379,7 @@ def types_on_top(init: IDENet, preset_model: ModelConfig) -> IDENet:
     """``init`` with a fresh what head of ``preset_model``'s kind, everything but the what head, the causal
     encoder and the predictor frozen (:data:`FROZEN_FOR_TYPES`)."""
     kinds = {flag: getattr(preset_model, flag) for flag in ("types_from_motion", "types_from_kinematics")}
-    model = IDENet(replace(init.cfg, **kinds))
+    model = IDENet(replace(init.cfg, **kinds, what_temperature=1.0))  # the fresh head's temperature is fitted anew
     kept = {k: v for k, v in init.state_dict().items() if not k.startswith("what_head.")}
     missing, unexpected = model.load_state_dict(kept, strict=False)
     if unexpected or any(not k.startswith("what_head.") for k in missing):

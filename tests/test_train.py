@@ -165,21 +165,25 @@ def test_fine_tuning_starts_from_the_weights_and_refits_the_calibration(data, tw
     _, result = two_epochs
     start = copy.deepcopy(result.best.model)
     start.cfg.whether_bias, start.cfg.when_offset = -3.0, 2.0  # as a finalized model carries them
+    start.cfg.whether_knots, start.cfg.whether_values, start.cfg.what_temperature = [0.0, 1.0], [0.1, 0.9], 70.0
     one = replace(TINY, epochs=1, lr=1e-9)  # no step of note: the weights stay the start's
     tuned = train(*data, one, tmp_path, init=start, progress=False).best
     assert tuned.config.pos_scale == start.cfg.pos_scale
     before, after = start.state_dict(), tuned.model.state_dict()
     assert max((before[k] - after[k]).abs().max().item() for k in before) < 1e-5
     assert tuned.config.when_offset != 2.0 and tuned.config.whether_bias == 0.0  # refitted from the raw heads
+    assert tuned.config.whether_knots == [] and tuned.config.what_temperature == 1.0  # nothing fitted kept
 
 
 def test_types_only_trains_a_fresh_kinematic_what_head_and_leaves_whether_and_when_as_they_were(data, tmp_path):
     base = replace(TINY, model=replace(TINY.model, **extra_inputs(PRESETS["small"])))
     start = train(*data, base, tmp_path / "base", progress=False).best.model
+    start.cfg.what_temperature = 70.0  # as fitted to a sharp what head; the fresh head gets its own
     cfg = replace(base, epochs=1, types_only=True, model=replace(base.model, types_from_kinematics=True))
     result = train(*data, cfg, tmp_path / "types", init=start, progress=False).best
     model = result.model
     assert model.cfg.types_from_kinematics and model.cfg.when_offset == start.cfg.when_offset
+    assert model.cfg.what_temperature == 1.0  # fitted to the fresh head: no float32 rounding to hide
     batch = make_batch(data[1], np.arange(6))
     a, b = start.tag(batch.raw, batch.mask), model.tag(batch.raw, batch.mask)
     assert torch.equal(a["p_whether"], b["p_whether"]) and torch.equal(a["p_when"], b["p_when"])
