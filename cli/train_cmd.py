@@ -48,6 +48,14 @@ def train(
     max_len: Annotated[
         int | None, typer.Option("--max-len", min=10, help="Override the preset's training crop (steps).")
     ] = None,
+    without: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--without",
+            help="Train without this input beyond the paper's (relative, ahead, path, window, stop; path also "
+            "drops window); repeat for several. For the model card's input ablation.",
+        ),
+    ] = None,
     finalize: Annotated[
         bool,
         typer.Option(
@@ -82,6 +90,11 @@ def train(
     )
     if types_only and init is None:
         fail("--types-only trains on top of a model: pass --init CHECKPOINT")
+    if without:
+        if init is not None:
+            fail("--without sets the inputs of a new model; --init keeps its checkpoint's inputs")
+        with user_errors():
+            cfg = replace(cfg, model=without_inputs(cfg.model, without))
     if finalize:
         _finalize(out, train_set, val_set, cfg)
         return
@@ -125,6 +138,21 @@ def _finalize(out: Path, train_set, val_set, cfg) -> None:
     typer.echo(
         f"finalized {path}: val every-pair F1 {val['f1']:.3f}, when {val['when_iou_acc']:.3f}; types {best.type_names}"
     )
+
+
+def without_inputs(model, names: list[str]):
+    """``model`` (a ModelConfig) with the named extra inputs (``model.EXTRA_INPUTS`` values) turned off;
+    without the path features the window features, which read them, go too."""
+    from idenet_train.model import EXTRA_INPUTS
+
+    flags = {name: flag for flag, name in EXTRA_INPUTS.items()}
+    unknown = [n for n in names if n not in flags]
+    if unknown:
+        raise ValueError(f"--without: unknown input {unknown[0]!r}; choose from {', '.join(flags)}")
+    off = {flags[n]: False for n in names}
+    if "path" in names:
+        off["window_features"] = False
+    return replace(model, **off)
 
 
 def data_info(cache: Path, scenarios: list[str], train_set, val_set) -> dict:

@@ -182,6 +182,8 @@ def test_train_then_evaluate_commands_write_checkpoint_and_json(cache, tmp_path)
         (["train", "--data", "{cache}", "--config", "huge", "--out", "x"], "unknown config"),
         (["train", "--data", "{cache}", "--types-only", "--out", "x"], "--types-only trains on top of a model"),
         (["train", "--data", "{cache}", "--init", "missing.pt", "--out", "x"], "--init: missing.pt does not exist"),
+        (["train", "--data", "{cache}", "--without", "map", "--out", "x"], "--without: unknown input 'map'"),
+        (["train", "--data", "{cache}", "--without", "stop", "--init", "m.pt", "--out", "x"], "--init keeps its"),
         (["evaluate", "missing.pt", "--data", "{cache}"], "no such checkpoint"),
         (["evaluate", "missing.pt", "--split", "dev"], "--split must be"),
     ],
@@ -191,6 +193,17 @@ def test_user_mistakes_give_one_line_errors(cache, args, message):
     assert result.exit_code == 1  # bad input or option value (README, Exit codes)
     assert message in result.output
     assert "Traceback" not in result.output
+
+
+def test_train_without_an_input_trains_a_model_that_does_not_read_it(cache, tmp_path):
+    out = tmp_path / "no-path"
+    result = _cli(
+        "train", "--data", str(cache), "--scenario", "FT", "--out", str(out), "--epochs", "1", "--without", "path"
+    )
+    assert result.exit_code == 0, result.output
+    cfg = load_checkpoint(out / "best.pt").config
+    assert not cfg.path_features and not cfg.window_features  # the window reads the path: both go
+    assert cfg.stop_features and cfg.relative_features  # the rest of the preset stays
 
 
 def test_a_dataset_root_is_refused_with_what_to_run(tmp_path):
