@@ -440,6 +440,17 @@ def trajectory_gain(model, samples, batch_size: int = 64) -> dict:
     return {"error_with_types": typed, "error_mean_types": mean, "gain": float(1 - typed / mean) if mean else None}
 
 
+def shares_by_scenario(wt: WindowTypes, scenario: np.ndarray) -> dict[str, dict[str, float]]:
+    """Type shares among the window steps of each scenario (``scenario`` [N] per pair): the pooled shares
+    mix the scenarios in whatever proportion a split's recordings hold them."""
+    step_scenario = scenario[wt.pair]
+    out = {}
+    for name in np.unique(step_scenario):
+        counts = np.bincount(wt.type_index[step_scenario == name], minlength=len(wt.names)).astype(np.float64)
+        out[str(name)] = dict(zip(wt.names, (counts / counts.sum()).tolist(), strict=True))
+    return out
+
+
 def share_gap(train: dict[str, float], test: dict[str, float]) -> dict:
     """The largest difference between the train and test type shares, and whether it is within
     :data:`SHARE_GAP`."""

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from idenet_train.data_root import short_name
 from idenet_viz import analysis
 
 METRICS_LOG = "metrics.jsonl"
@@ -236,10 +237,12 @@ def run_type_check(
     type_names = list(ckpt.type_names)
     if type_names[0].startswith("type_"):  # an intermediate epoch's checkpoint: training's rule on train
         type_names = names["splits"]["train"]["names"]
-    shares = {}
+    shares, by_scenario = {}, {}
     for split in ("train", "test"):
         wt = type_analysis.window_types(predict(ckpt.model, sub[split]), type_names, ckpt.config.whether_threshold)
         shares[split] = dict(zip(type_names, wt.shares().tolist(), strict=True))
+        by_scenario[split] = type_analysis.shares_by_scenario(wt, sub[split].scenario)
+    both = [s for s in by_scenario["train"] if s in by_scenario["test"]]
     return {
         "checkpoint": str(checkpoint),
         "checkpoint_type_names": list(ckpt.type_names),
@@ -249,6 +252,10 @@ def run_type_check(
         "trajectory": trajectory,
         "type_shares": shares,
         "share_gap": type_analysis.share_gap(shares["train"], shares["test"]),
+        "type_shares_by_scenario": by_scenario,
+        "share_gap_by_scenario": {
+            s: type_analysis.share_gap(by_scenario["train"][s], by_scenario["test"][s]) for s in both
+        },
     }
 
 
@@ -283,6 +290,8 @@ def type_check_lines(result: dict) -> list[str]:
         for split, values in result["type_shares"].items()
     )
     lines.append(f"type shares {shares}; largest gap {gap['gap']:.3f} (<= {gap['limit']:.2f}): {mark[gap['met']]}")
+    per_scenario = ", ".join(f"{short_name(s)} {g['gap']:.3f}" for s, g in result["share_gap_by_scenario"].items())
+    lines.append(f"  largest gap within each scenario: {per_scenario}")
     return lines
 
 

@@ -162,6 +162,20 @@ def test_share_gap_against_the_limit():
     assert not ta.share_gap(train, {"Noticing": 0.40, "Yielding": 0.30, "Caution": 0.30})["met"]
 
 
+def test_shares_by_scenario_count_each_scenarios_window_steps_apart():
+    wt = ta.WindowTypes(
+        names=("Noticing", "Yielding", "Caution"),
+        windows=[(0, 1), (0, 2), (0, 0)],
+        interacting=np.ones(3, dtype=bool),
+        steps=np.arange(6),
+        pair=np.array([0, 0, 1, 1, 1, 2]),
+        type_index=np.array([0, 1, 2, 2, 2, 0]),
+    )
+    shares = ta.shares_by_scenario(wt, np.array(["FT", "GL", "FT"]))
+    assert shares["FT"] == pytest.approx({"Noticing": 2 / 3, "Yielding": 1 / 3, "Caution": 0.0})
+    assert shares["GL"] == {"Noticing": 0.0, "Yielding": 0.0, "Caution": 1.0}
+
+
 class _MotionTyper(torch.nn.Module):
     """A stand-in model that types a step by its motion: type 2 when the speeds differ by more than 3 m/s,
     else type 0 above 5 m/s of relative speed, else type 1; every step inside the window."""
@@ -301,6 +315,11 @@ def test_type_check_command_prints_names_robustness_and_share_gap(tmp_path):
     assert set(report["names"]["splits"]) == {"train", "val", "test"}
     assert report["robustness"]["window_steps"] == int(load_samples_steps(tmp_path / "cache", "test"))
     assert 0.0 <= report["share_gap"]["gap"] <= 1.0
+    assert set(report["share_gap_by_scenario"]) == {
+        "DR_USA_Roundabout_FT"
+    }  # the only scenario: its gap is the pooled one
+    assert report["share_gap_by_scenario"]["DR_USA_Roundabout_FT"]["gap"] == pytest.approx(report["share_gap"]["gap"])
+    assert "largest gap within each scenario: FT" in result.output
 
 
 def load_samples_steps(cache, split) -> int:
