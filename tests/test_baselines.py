@@ -305,3 +305,19 @@ def test_transfer_tool_trains_on_four_and_scores_the_fifth(cache, tmp_path):
     assert set(run["methods"]) == {"rules_no_map", "window_input", "standstill", "network"}
     assert "held out MA, trained on FT" in md.read_text()
     assert main(["--data", str(cache), "--heldout", "XX"]) == 1
+
+
+def test_calibration_folds_tool_scores_a_fit_on_pairs_it_did_not_see():
+    from tools.calibration_folds import fit, main, score
+
+    rng = np.random.default_rng(0)
+
+    def part(n: int, slope: float) -> tuple[np.ndarray, np.ndarray]:
+        logit = rng.normal(0, 2, n)
+        return logit, (rng.uniform(0, 1, n) < 1 / (1 + np.exp(-(slope * logit - 1)))).astype(np.int64)
+
+    calibrate = fit([part(40000, 2.0)])
+    same, other = score(calibrate, part(40000, 2.0), 100), score(calibrate, part(40000, 0.7), 100)
+    assert same["largest_gap"] < 0.03 and not same["bins_off"]  # the truth the map was fitted on
+    assert other["largest_gap"] > 0.1 and other["bins_off"]  # recordings whose rates differ
+    assert main(["--data", "nowhere"]) == 1
