@@ -73,8 +73,14 @@ def train(
     from idenet_train.train import preset
     from idenet_train.train import train as run_training
 
+    if without:
+        for option, given in (("--init", init is not None), ("--resume", resume), ("--finalize", finalize)):
+            if given:
+                fail(f"--without sets the inputs of a new model; {option} keeps its checkpoint's inputs")
     with user_errors():
         cfg = preset(config)
+        if without:
+            cfg = replace(cfg, model=without_inputs(cfg.model, without))
         cache = resolve_cache(data)
         names = resolve_scenarios(cache, scenario)
         train_set, val_set = load_split(cache, names, "train"), load_split(cache, names, "val")
@@ -90,11 +96,6 @@ def train(
     )
     if types_only and init is None:
         fail("--types-only trains on top of a model: pass --init CHECKPOINT")
-    if without:
-        if init is not None:
-            fail("--without sets the inputs of a new model; --init keeps its checkpoint's inputs")
-        with user_errors():
-            cfg = replace(cfg, model=without_inputs(cfg.model, without))
     if finalize:
         _finalize(out, train_set, val_set, cfg)
         return

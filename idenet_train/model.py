@@ -628,7 +628,7 @@ class TemporalLSTM(nn.Module):
         seq = self.ln(z).permute(0, 2, 1, 3).reshape(B * A, T, H)
         if self.backward_lstm is None:
             out, _ = self.forward_lstm(seq)
-        elif torch.onnx.is_in_onnx_export():  # the same numbers in one ONNX LSTM node (test_exact_rewrites)
+        elif torch.onnx.is_in_onnx_export() and H % 2 == 0:  # the same numbers in one ONNX LSTM node
             out = packed_bidirectional(self.forward_lstm, self.backward_lstm, seq, lengths.repeat_interleave(A))
         else:
             agent_lengths = lengths.repeat_interleave(A)
@@ -641,9 +641,9 @@ def packed_bidirectional(forward: nn.LSTM, backward: nn.LSTM, seq: Tensor, lengt
     """``forward`` over ``seq`` [N,T,H] and ``backward`` over each sequence reversed inside its ``lengths``
     [N], as one bidirectional LSTM on packed sequences: exported, that is a single ONNX LSTM node whose
     ``sequence_lens`` does the reversal, in place of two LSTMs and four gathers. Outputs at padded steps are
-    zero. Torch runs the two directions faster unpacked, so only the export takes this form."""
-    if forward.hidden_size != backward.hidden_size:
-        raise ValueError("one bidirectional LSTM needs both directions of the same size (an even hidden size)")
+    zero, and padding must sit at the end (the export's mask contract). Torch runs the two directions faster
+    unpacked, so only the export takes this form; an odd hidden size (directions of unequal size) keeps the
+    two LSTMs."""
     packed = nn.utils.rnn.pack_padded_sequence(seq, lengths.clamp(min=1).cpu(), batch_first=True, enforce_sorted=False)
     state = seq.new_zeros(2, seq.shape[0], forward.hidden_size)
     names = ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0")  # nn.LSTM's order, direction by direction

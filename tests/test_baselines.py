@@ -307,8 +307,8 @@ def test_transfer_tool_trains_on_four_and_scores_the_fifth(cache, tmp_path):
     assert main(["--data", str(cache), "--heldout", "XX"]) == 1
 
 
-def test_calibration_folds_tool_scores_a_fit_on_pairs_it_did_not_see():
-    from tools.calibration_folds import fit, main, score
+def test_calibration_folds_tool_calibrates_each_recording_by_a_fit_without_it():
+    from tools.calibration_folds import cross_fitted, fit, main, score
 
     rng = np.random.default_rng(0)
 
@@ -317,7 +317,17 @@ def test_calibration_folds_tool_scores_a_fit_on_pairs_it_did_not_see():
         return logit, (rng.uniform(0, 1, n) < 1 / (1 + np.exp(-(slope * logit - 1)))).astype(np.int64)
 
     calibrate = fit([part(40000, 2.0)])
-    same, other = score(calibrate, part(40000, 2.0), 100), score(calibrate, part(40000, 0.7), 100)
+    (logit, labels), (logit_other, labels_other) = part(40000, 2.0), part(40000, 0.7)
+    same, other = score(calibrate(logit), labels, 100), score(calibrate(logit_other), labels_other, 100)
     assert same["largest_gap"] < 0.03 and not same["bins_off"]  # the truth the map was fitted on
     assert other["largest_gap"] > 0.1 and other["bins_off"]  # recordings whose rates differ
+    # two recordings of different truths: each calibrated by the other's fit is off, in-sample is not
+    a, b = part(20000, 2.0), part(20000, 0.7)
+    both = (np.r_[a[0], b[0]], np.r_[a[1], b[1]])
+    recording = np.repeat(["a", "b"], 20000)
+    crossed = cross_fitted(both, recording, None)
+    np.testing.assert_allclose(crossed[20000:], fit([a])(b[0]))
+    assert score(crossed, both[1], 100)["largest_gap"] > 0.1
+    assert score(fit([both])(both[0]), both[1], 100)["largest_gap"] < 0.05
+    assert score(np.full(10, 0.5), np.ones(10, np.int64), 100)["largest_gap"] is None  # no bin large enough
     assert main(["--data", "nowhere"]) == 1

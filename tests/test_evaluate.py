@@ -184,6 +184,7 @@ def test_train_then_evaluate_commands_write_checkpoint_and_json(cache, tmp_path)
         (["train", "--data", "{cache}", "--init", "missing.pt", "--out", "x"], "--init: missing.pt does not exist"),
         (["train", "--data", "{cache}", "--without", "map", "--out", "x"], "--without: unknown input 'map'"),
         (["train", "--data", "{cache}", "--without", "stop", "--init", "m.pt", "--out", "x"], "--init keeps its"),
+        (["train", "--data", "{cache}", "--without", "stop", "--resume", "--out", "x"], "--resume keeps its"),
         (["evaluate", "missing.pt", "--data", "{cache}"], "no such checkpoint"),
         (["evaluate", "missing.pt", "--split", "dev"], "--split must be"),
     ],

@@ -1,17 +1,19 @@
-"""Does a calibration fitted on some recordings hold, bin by bin, on others? Two folds of the validation
-recordings, each calibrated on the other.
+"""Does a calibration fitted on some recordings hold, bin by bin, on others? Each validation recording
+calibrated without it.
 
 Run from the repository root::
 
     python tools/calibration_folds.py --checkpoint models/idenet.pt --data cache/labels
 
-The model's whether logit on every validation pair and on every third training recording; the validation
-recordings split in two folds (alternating in sorted order, so each scenario is in both). For each fold, the
-finalize step's calibration (Platt scaling, then the isotonic map: ``evaluate.fit_calibration``,
-``evaluate.fit_isotonic``) fitted on the other fold alone, on the other fold plus the training third, and
-on the training third alone, then scored on the fold: ECE, the largest gap between a bin's mean
-probability and its positive rate over bins of at least ``--min-bin`` pairs, and every bin more than 0.05
-off. Test recordings are never read. About 2 minutes on 2 cores.
+The model's whether logit on every validation pair and on every third training recording. For each
+validation recording, the finalize step's calibration (Platt scaling, then the isotonic map:
+``evaluate.fit_calibration``, ``evaluate.fit_isotonic``) is fitted without it: on the other validation
+recordings, on those plus the training third, or on the training third alone; its pairs are then
+calibrated by that fit. Pooled over all validation pairs, each calibrated by a map that never saw its
+recording, and beside the in-sample fit on all of them (what finalize does): ECE, the largest gap between
+a bin's mean probability and its positive rate, and every bin more than 0.05 off, over bins of at least
+``--min-bin`` pairs (a smaller bin's rate is not known to 0.05). Test recordings are never read. About
+1.2 minutes on the 2-core VM.
 """
 
 from __future__ import annotations
@@ -59,11 +61,21 @@ def fit(parts: list[Part]) -> Callable[[np.ndarray], np.ndarray]:
     return lambda x: np.interp(platt(x), knots, values) if knots else platt(x)
 
 
-def score(calibrate: Callable[[np.ndarray], np.ndarray], part: Part, min_bin: int) -> dict:
-    table = calibration_error(part[1], calibrate(part[0]))
-    gaps = [abs(p - rate) for p, rate, n in table["bins"] if n >= min_bin]
-    off = [(round(p, 3), round(rate, 3), n) for p, rate, n in table["bins"] if abs(p - rate) > 0.05]
-    return {"ece": table["ece"], "largest_gap": max(gaps) if gaps else None, "bins_off": off}
+def score(p: np.ndarray, labels: np.ndarray, min_bin: int) -> dict:
+    bins = [b for b in calibration_error(labels, p)["bins"] if b[2] >= min_bin]
+    off = [(round(mean, 3), round(rate, 3), n) for mean, rate, n in bins if abs(mean - rate) > 0.05]
+    gaps = [abs(mean - rate) for mean, rate, _ in bins]
+    return {"ece": calibration_error(labels, p)["ece"], "largest_gap": max(gaps) if gaps else None, "bins_off": off}
+
+
+def cross_fitted(val: Part, recording: np.ndarray, extra: list[Part] | None) -> np.ndarray:
+    """Every validation pair calibrated by a fit without its recording (on the others, plus ``extra``;
+    ``extra`` alone when there are no others to use: ``None`` for the others only)."""
+    p = np.empty(len(val[0]))
+    for name in np.unique(recording):
+        out = recording == name
+        p[out] = fit([(val[0][~out], val[1][~out]), *(extra or [])])(val[0][out])
+    return p
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -82,23 +94,29 @@ def main(argv: list[str] | None = None) -> int:
     if not args.checkpoint.is_file():
         print(f"error: {args.checkpoint}: no such checkpoint", file=sys.stderr)
         return 1
+    recording = np.char.add(np.char.add(val.scenario.astype(str), "/"), val.recording.astype(str))
     third = set(sorted(set(zip(train.scenario, train.recording, strict=True)))[::3])
     train = train.subset(np.flatnonzero([r in third for r in zip(train.scenario, train.recording, strict=True)]))
-    print(f"logits: {len(val)} validation pairs, {len(train)} training pairs", file=sys.stderr, flush=True)
+    print(
+        f"logits: {len(val)} validation pairs of {len(set(recording))} recordings, {len(train)} "
+        f"training pairs of {len(third)} recordings",
+        file=sys.stderr,
+        flush=True,
+    )
     val_part, train_part = (logits(args.checkpoint, val), val.whether), (logits(args.checkpoint, train), train.whether)
-    order = sorted(set(zip(val.scenario, val.recording, strict=True)))
-    in_a = np.array([r in set(order[0::2]) for r in zip(val.scenario, val.recording, strict=True)])
+    rows = {
+        "all validation recordings (in-sample)": fit([val_part])(val_part[0]),
+        "the other validation recordings": cross_fitted(val_part, recording, None),
+        "the other validation recordings + training third": cross_fitted(val_part, recording, [train_part]),
+        "training third": fit([train_part])(val_part[0]),
+    }
     gap = f"largest gap (bins >= {args.min_bin} pairs)"
-    print(f"| scored on | calibrated on | ECE | {gap} | bins > 0.05 off (p, rate, pairs) |")
-    print("|---|---|---|---|---|")
-    for name, fold in (("fold A", in_a), ("fold B", ~in_a)):
-        scored = (val_part[0][fold], val_part[1][fold])
-        other = (val_part[0][~fold], val_part[1][~fold])
-        fits = {"the other fold": [other], "the other fold + training third": [other, train_part]}
-        for label, parts in (fits | {"training third": [train_part]}).items():
-            s = score(fit(parts), scored, args.min_bin)
-            cells = f"{s['ece']:.4f} | {s['largest_gap']:.3f} | {s['bins_off']}"
-            print(f"| {name} ({fold.sum()} pairs) | {label} | {cells} |")
+    print(f"| each validation recording calibrated on | ECE | {gap} | bins > 0.05 off (p, rate, pairs) |")
+    print("|---|---|---|---|")
+    for label, p in rows.items():
+        s = score(p, val_part[1], args.min_bin)
+        largest = "-" if s["largest_gap"] is None else f"{s['largest_gap']:.3f}"
+        print(f"| {label} | {s['ece']:.4f} | {largest} | {s['bins_off'] or 'none'} |")
     return 0
 
 
