@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Annotated
 
@@ -30,10 +29,6 @@ def export(
 
     Example: idenet export models/idenet.pt --out idenet_infer/model/idenet.onnx
     """
-    # torch's C++ shape inference warns, once per trace, that the packed LSTM's PackPadded and PadPacked have
-    # no shape function; the export's parity check is what verifies the graph. torch reads the level when it
-    # is imported, which in this command is below (no cli module imports torch at its top).
-    os.environ.setdefault("TORCH_CPP_LOG_LEVEL", "ERROR")
     from idenet_export.pipeline import export_checkpoint
 
     with user_errors():  # ExportError is an IdenetError

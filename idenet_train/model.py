@@ -626,32 +626,12 @@ class TemporalLSTM(nn.Module):
     def forward(self, z: Tensor, lengths: Tensor) -> Tensor:
         B, T, A, H = z.shape
         seq = self.ln(z).permute(0, 2, 1, 3).reshape(B * A, T, H)
-        if self.backward_lstm is None:
-            out, _ = self.forward_lstm(seq)
-        elif torch.onnx.is_in_onnx_export() and H % 2 == 0:  # the same numbers in one ONNX LSTM node
-            out = packed_bidirectional(self.forward_lstm, self.backward_lstm, seq, lengths.repeat_interleave(A))
-        else:
+        out, _ = self.forward_lstm(seq)
+        if self.backward_lstm is not None:
             agent_lengths = lengths.repeat_interleave(A)
             back, _ = self.backward_lstm(reverse_valid(seq, agent_lengths))
-            out = torch.cat([self.forward_lstm(seq)[0], reverse_valid(back, agent_lengths)], dim=-1)
+            out = torch.cat([out, reverse_valid(back, agent_lengths)], dim=-1)
         return z + out.view(B, A, T, H).permute(0, 2, 1, 3)
-
-
-def packed_bidirectional(forward: nn.LSTM, backward: nn.LSTM, seq: Tensor, lengths: Tensor) -> Tensor:
-    """``forward`` over ``seq`` [N,T,H] and ``backward`` over each sequence reversed inside its ``lengths``
-    [N], as one bidirectional LSTM on packed sequences: exported, that is a single ONNX LSTM node whose
-    ``sequence_lens`` does the reversal, in place of two LSTMs and four gathers. Outputs at padded steps are
-    zero, and padding must sit at the end (the export's mask contract). Torch runs the two directions faster
-    unpacked, so only the export takes this form; an odd hidden size (directions of unequal size) keeps the
-    two LSTMs."""
-    packed = nn.utils.rnn.pack_padded_sequence(seq, lengths.clamp(min=1).cpu(), batch_first=True, enforce_sorted=False)
-    state = seq.new_zeros(2, seq.shape[0], forward.hidden_size)
-    names = ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0")  # nn.LSTM's order, direction by direction
-    weights = [getattr(lstm, name) for lstm in (forward, backward) for name in names]
-    # what nn.LSTM(bidirectional=True) calls on a packed sequence, with these weights
-    data, *_ = torch.lstm(packed.data, packed.batch_sizes, (state, state), weights, True, 1, 0.0, False, True)
-    out = nn.utils.rnn.PackedSequence(data, packed.batch_sizes, packed.sorted_indices, packed.unsorted_indices)
-    return nn.utils.rnn.pad_packed_sequence(out, batch_first=True, total_length=seq.shape[1])[0]
 
 
 class SpatialTransformer(nn.Module):

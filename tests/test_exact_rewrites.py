@@ -123,22 +123,6 @@ def test_two_token_attention_drops_each_heads_weight_on_a_key_as_a_whole_in_trai
     assert torch.equal(attention(x), attention(x))
 
 
-def test_the_exported_packed_lstm_equals_the_two_directions_torch_runs_on_valid_steps(monkeypatch):
-    from idenet_train.model import TemporalLSTM
-
-    torch.manual_seed(1)
-    temporal = TemporalLSTM(ModelConfig(hidden=16, heads=2), causal=False).eval()
-    z = torch.randn(3, 20, 2, 16)
-    lengths = torch.tensor([20, 13, 1])
-    with torch.no_grad():
-        unpacked = temporal(z, lengths)
-        monkeypatch.setattr(torch.onnx, "is_in_onnx_export", lambda: True)
-        packed = temporal(z, lengths)
-    for b, n in enumerate(lengths.tolist()):
-        torch.testing.assert_close(packed[b, :n], unpacked[b, :n], atol=1e-6, rtol=0)
-    assert not torch.equal(packed[1, 13:], unpacked[1, 13:])  # padding differs: the test compares two paths
-
-
 def test_exported_graph_runs_pairs_of_several_blocks_as_torch_does_in_one(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
@@ -165,11 +149,6 @@ def test_exported_graph_runs_pairs_of_several_blocks_as_torch_does_in_one(
     np.testing.assert_allclose(got[0], expected[0], atol=1e-5)
     np.testing.assert_allclose(got[1][mask], expected[1][mask], atol=1e-5)
     np.testing.assert_allclose(got[2][mask], expected[2][mask], atol=1e-5)
-    import onnx
-
-    lstm_nodes = [n for n in onnx.load(tmp_path / "m.onnx").graph.node if n.op_type == "LSTM"]
-    assert len(lstm_nodes) == 1  # both directions in one node that reads the lengths
-    assert lstm_nodes[0].input[4]  # sequence_lens
 
 
 def test_a_ten_minute_pair_tags_in_a_fraction_of_the_quadratic_memory():

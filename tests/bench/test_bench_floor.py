@@ -60,7 +60,7 @@ def network_flops(model: torch.nn.Module, batches: list[tuple[np.ndarray, np.nda
 
     graph = TagGraph(model).eval()
     lstms = [m for m in model.interaction.modules() if isinstance(m, torch.nn.LSTM)]
-    per_sequence_step = sum(8 * m.hidden_size * (m.input_size + m.hidden_size) * (1 + m.bidirectional) for m in lstms)
+    per_sequence_step = sum(8 * m.hidden_size * (m.input_size + m.hidden_size) for m in lstms)
     flops = 0.0
     with torch.no_grad(), FlopCounterMode(display=False) as counter:
         for raw, mask in batches:
