@@ -197,13 +197,14 @@ BRAKE_MPS2 = -0.5
 ACCEL_HALF_SPAN = 5
 
 
-def step_accelerations(samples, frame_interval_ms: float = 100) -> np.ndarray:
-    """Per step [S,2], each car's acceleration (m/s^2): the central difference of its speed over
-    :data:`ACCEL_HALF_SPAN` steps either side, one-sided at the ends of its pair (0 in one-step pairs)."""
-    speed = np.linalg.norm(samples.features[:, :, 2:4], axis=-1).astype(np.float64)  # [S,2]
-    lengths = np.diff(samples.offsets)
-    start = np.repeat(samples.offsets[:-1], lengths)
-    last = np.repeat(samples.offsets[1:] - 1, lengths)
+def step_accelerations(speed: np.ndarray, offsets: np.ndarray, frame_interval_ms: float = 100) -> np.ndarray:
+    """Per step [S,2], each car's acceleration (m/s^2) from its ``speed`` [S,2] in pairs that start at
+    ``offsets`` (a sample table's): the central difference over :data:`ACCEL_HALF_SPAN` steps either side,
+    one-sided at the ends of its pair (0 in one-step pairs)."""
+    speed = speed.astype(np.float64)
+    lengths = np.diff(offsets)
+    start = np.repeat(offsets[:-1], lengths)
+    last = np.repeat(offsets[1:] - 1, lengths)
     s = np.arange(len(speed))
     lo, hi = np.maximum(s - ACCEL_HALF_SPAN, start), np.minimum(s + ACCEL_HALF_SPAN, last)
     span = np.maximum(hi - lo, 1)[:, None] * (frame_interval_ms / 1000)
@@ -214,7 +215,7 @@ def step_signature(samples) -> dict[str, np.ndarray]:
     """Per step, each of :data:`SIGNATURES` from the raw features."""
     f = samples.features
     speed = np.linalg.norm(f[:, :, 2:4], axis=-1)  # [S,2]
-    accel = step_accelerations(samples)
+    accel = step_accelerations(speed, samples.offsets)
     fast = speed.argmax(axis=1)
     return {
         "distance_m": np.linalg.norm(f[:, 0, 0:2] - f[:, 1, 0:2], axis=-1),
@@ -335,11 +336,11 @@ def every_pair_metrics(samples, decided: np.ndarray, windows: list[tuple[int, in
     return result
 
 
-def fit_calibration(samples, preds: Predictions, steps: int = 500) -> tuple[float, float]:
-    """Platt scaling of the whether logit on ``samples`` (every pair of validation): the (scale, bias) that
+def fit_calibration(samples, whether_logit: np.ndarray, steps: int = 500) -> tuple[float, float]:
+    """Platt scaling of the whether logit [N] on ``samples`` (every pair of validation): the (scale, bias) that
     minimise the log loss of ``sigmoid(scale * logit + bias)`` over labelled pairs (Newton's method)."""
     labelled = samples.whether != -100
-    x = preds.whether_logit[labelled].astype(np.float64)
+    x = whether_logit[labelled].astype(np.float64)
     y = (samples.whether[labelled] == 1).astype(np.float64)
     if len(np.unique(y)) < 2:
         return 1.0, 0.0
@@ -386,6 +387,24 @@ def fit_isotonic(samples, p_whether: np.ndarray, bin_pairs: int = ISOTONIC_BIN_P
     values = values * (1 - rise[-1]) + rise  # still within [0, 1]
     keep = np.r_[True, np.diff(knots) > 0]  # equal means (a run of identical p) would divide by zero
     return knots[keep].tolist(), values[keep].tolist()
+
+
+def fit_whether_calibration(samples, whether_logit: np.ndarray) -> dict:
+    """The calibration of p_whether that finalize fits on every validation pair, as ``ModelConfig`` fields:
+    Platt scaling of the logit (:func:`fit_calibration`), then the isotonic map of Platt's probability
+    (:func:`fit_isotonic`)."""
+    scale, bias = fit_calibration(samples, whether_logit)
+    fields = {"whether_scale": scale, "whether_bias": bias, "whether_knots": [], "whether_values": []}
+    knots, values = fit_isotonic(samples, calibrated_whether(whether_logit, fields))
+    return fields | {"whether_knots": knots, "whether_values": values}
+
+
+def calibrated_whether(whether_logit: np.ndarray, fields: dict) -> np.ndarray:
+    """p_whether from the logit under calibration ``fields`` (:func:`fit_whether_calibration`), in float64:
+    what :meth:`IDENet.calibrated` computes in the graph."""
+    logit = np.asarray(whether_logit, dtype=np.float64)
+    p = 1 / (1 + np.exp(-(fields["whether_scale"] * logit + fields["whether_bias"])))
+    return np.interp(p, fields["whether_knots"], fields["whether_values"]) if fields["whether_knots"] else p
 
 
 #: Temperatures of the type logits tried by :func:`fit_what_temperature`, and the float32 rounding a type

@@ -30,11 +30,11 @@ from idenet_train.batching import bucketed_batches, lengths_of, make_batch
 from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from idenet_train.dataset import balanced_index
 from idenet_train.evaluate import (
+    calibrated_whether,
     evaluate,
-    fit_calibration,
-    fit_isotonic,
     fit_what_temperature,
     fit_when_offset,
+    fit_whether_calibration,
     fit_whether_threshold,
     name_types,
     predict,
@@ -349,13 +349,9 @@ def finalize(
         val_preds = predict(best.model, val_set)
         fitted["when_offset"], _ = fit_when_offset(val_set, val_preds, best.config.when_offset)
         if cfg.negatives_per_positive is not None:  # trained off the true base rate: calibrate and pick the cut
-            scale, bias = fit_calibration(val_set, val_preds)
-            logit = val_preds.whether_logit.astype(np.float64)
-            platt = 1 / (1 + np.exp(-(scale * logit + bias)))
-            knots, values = fit_isotonic(val_set, platt)
-            p = np.interp(platt, knots, values) if knots else platt
-            fitted |= {"whether_scale": scale, "whether_bias": bias, "whether_knots": knots, "whether_values": values}
-            fitted["whether_threshold"] = fit_whether_threshold(val_set, p)
+            calibration = fit_whether_calibration(val_set, val_preds.whether_logit)
+            p = calibrated_whether(val_preds.whether_logit, calibration)
+            fitted |= calibration | {"whether_threshold": fit_whether_threshold(val_set, p)}
     positives = np.flatnonzero(val_set.whether == 1)  # every run has a what head whose temperature to fit
     if len(positives) > 600:
         positives = np.sort(np.random.default_rng(cfg.seed).choice(positives, 600, replace=False))

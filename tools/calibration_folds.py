@@ -7,7 +7,7 @@ Run from the repository root::
 
 The model's whether logit on every validation pair and on every third training recording. For each
 validation recording, the finalize step's calibration (Platt scaling, then the isotonic map:
-``evaluate.fit_calibration``, ``evaluate.fit_isotonic``) is fitted without it: on the other validation
+``evaluate.fit_whether_calibration``) is fitted without it: on the other validation
 recordings, on those plus the training third, or on the training third alone; its pairs are then
 calibrated by that fit. Pooled over all validation pairs, each calibrated by a map that never saw its
 recording, and beside the in-sample fit on all of them (what finalize does): ECE, the largest gap between
@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
-from idenet_train.evaluate import calibration_error, fit_calibration, fit_isotonic  # noqa: E402
+from idenet_train.evaluate import calibrated_whether, calibration_error, fit_whether_calibration  # noqa: E402
 
 Part = tuple[np.ndarray, np.ndarray]  # (whether logit, label) per pair
 
@@ -52,13 +52,8 @@ def fit(parts: list[Part]) -> Callable[[np.ndarray], np.ndarray]:
 
     logit = np.concatenate([p[0] for p in parts])
     labels = SimpleNamespace(whether=np.concatenate([p[1] for p in parts]))
-    scale, bias = fit_calibration(labels, SimpleNamespace(whether_logit=logit))
-
-    def platt(x: np.ndarray) -> np.ndarray:
-        return 1 / (1 + np.exp(-(scale * x + bias)))
-
-    knots, values = fit_isotonic(labels, platt(logit))
-    return lambda x: np.interp(platt(x), knots, values) if knots else platt(x)
+    fields = fit_whether_calibration(labels, logit)
+    return lambda x: calibrated_whether(x, fields)
 
 
 def score(p: np.ndarray, labels: np.ndarray, min_bin: int) -> dict:
