@@ -74,9 +74,10 @@ class WindowTypes:
     pair: np.ndarray  # [M] its pair
     type_index: np.ndarray  # [M] argmax type
 
-    def shares(self) -> np.ndarray:
-        """Share of each output type among the window steps."""
-        counts = np.bincount(self.type_index, minlength=len(self.names)).astype(np.float64)
+    def shares(self, among: np.ndarray | None = None) -> np.ndarray:
+        """Share of each output type among the window steps (those where ``among`` [M] is true)."""
+        types = self.type_index if among is None else self.type_index[among]
+        counts = np.bincount(types, minlength=len(self.names)).astype(np.float64)
         return counts / max(1.0, counts.sum())
 
     def sequences(self, interacting_only: bool = True) -> list[tuple[int, np.ndarray]]:
@@ -110,11 +111,12 @@ def window_types(preds: Predictions, names: Sequence[str], whether_threshold: fl
 def step_motion(samples, frame_interval_ms: float = 100) -> dict[str, np.ndarray]:
     """Per step: ``distance_m`` [S], ``rel_speed_mps`` [S], ``speed_mps`` [S,2], ``accel_mps2`` [S,2]."""
     f = samples.features
+    speed = np.linalg.norm(f[:, :, 2:4], axis=-1).astype(np.float64)  # [S,2]
     return {
         "distance_m": np.linalg.norm(f[:, 0, 0:2] - f[:, 1, 0:2], axis=-1).astype(np.float64),
         "rel_speed_mps": np.linalg.norm(f[:, 0, 2:4] - f[:, 1, 2:4], axis=-1).astype(np.float64),
-        "speed_mps": np.linalg.norm(f[:, :, 2:4], axis=-1).astype(np.float64),
-        "accel_mps2": step_accelerations(samples, frame_interval_ms),
+        "speed_mps": speed,
+        "accel_mps2": step_accelerations(speed, samples.offsets, frame_interval_ms),
     }
 
 
@@ -444,11 +446,10 @@ def shares_by_scenario(wt: WindowTypes, scenario: np.ndarray) -> dict[str, dict[
     """Type shares among the window steps of each scenario (``scenario`` [N] per pair): the pooled shares
     mix the scenarios in whatever proportion a split's recordings hold them."""
     step_scenario = scenario[wt.pair]
-    out = {}
-    for name in np.unique(step_scenario):
-        counts = np.bincount(wt.type_index[step_scenario == name], minlength=len(wt.names)).astype(np.float64)
-        out[str(name)] = dict(zip(wt.names, (counts / counts.sum()).tolist(), strict=True))
-    return out
+    return {
+        str(name): dict(zip(wt.names, wt.shares(step_scenario == name).tolist(), strict=True))
+        for name in np.unique(step_scenario)
+    }
 
 
 def share_gap(train: dict[str, float], test: dict[str, float]) -> dict:

@@ -130,7 +130,8 @@ def test_step_accelerations_are_central_differences_inside_each_pair():
     samples.features[:, :, 2:4] = 0
     samples.features[:12, 0, 2] = 10 - 1.5 * 0.1 * np.arange(12)  # pair 0, car 0: -1.5 m/s^2
     samples.features[12:, 1, 3] = 3.0 + 0.1 * np.arange(12)  # pair 1, car 1: +1 m/s^2
-    accel = step_accelerations(samples)
+    speed = np.linalg.norm(samples.features[:, :, 2:4], axis=-1)
+    accel = step_accelerations(speed, samples.offsets)
     assert accel[:12, 0] == pytest.approx(np.full(12, -1.5), abs=1e-5)  # one-sided at both ends as inside
     assert accel[12:, 1] == pytest.approx(np.full(12, 1.0), abs=1e-5)  # the jump between pairs never enters
     assert np.abs(accel[:12, 1]).max() == 0.0
