@@ -266,7 +266,7 @@ class _Clock:
         last = int(tracks.frame_id.max()) if len(tracks) else 0
         steps = np.arange(last + 1 - self.first, dtype=np.int64)
         self._frames = tracks.input_frames(self.first + steps)
-        self._timestamps = np.round(tracks.timestamp_of(self.first) + steps * tracks.frame_interval_ms).astype(np.int64)
+        self._timestamps = tracks.timestamps_of(self.first + steps)
         self._frames.setflags(write=False)
         self._timestamps.setflags(write=False)
 

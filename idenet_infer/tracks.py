@@ -132,9 +132,9 @@ class Tracks:
         """These tracks with more agent types (any case) paired as vehicles, e.g. ``["passenger_car"]``."""
         return replace(self, vehicle_types=self.vehicle_types | {t.strip().lower() for t in agent_types})
 
-    def timestamp_of(self, frame: int) -> int:
-        """Timestamp of a frame, from the recording's fixed frame interval."""
-        return round(self._ts_offset + frame * self.frame_interval_ms)
+    def timestamps_of(self, frames: np.ndarray) -> np.ndarray:
+        """Timestamps (whole ms, int64) of these frames, from the recording's fixed frame interval."""
+        return np.round(self._ts_offset + np.asarray(frames) * self.frame_interval_ms).astype(np.int64)
 
     def input_frames(self, frames: np.ndarray) -> np.ndarray:
         """The input's own frame ids of these frames (int64)."""
