@@ -307,6 +307,26 @@ def test_transfer_tool_trains_on_four_and_scores_the_fifth(cache, tmp_path):
     assert main(["--data", str(cache), "--heldout", "XX"]) == 1
 
 
+def test_transfer_tool_reuses_the_kept_heuristic_fit_and_summarises_the_held_out_scenarios(cache, tmp_path):
+    from tools.transfer import main
+
+    runs, md = tmp_path / "runs", tmp_path / "RESULTS.md"
+    args = ["--data", str(cache), "--out", str(runs), "--epochs", "1", "--recordings", "1", "--results", str(md)]
+    assert main([*args, "--heldout", "MA"]) == 0
+    kept = runs / "MA" / "standstill.json"
+    record = json.loads(kept.read_text())
+    assert record["fit"]["scenarios"] == ["DR_USA_Roundabout_FT"]
+    record["params"]["standing_s"] = 99.0  # a kept fit is read, not refitted
+    kept.write_text(json.dumps(record))
+    assert main([*args, "--heldout", "MA", "--heldout", "FT"]) == 0
+    assert json.loads((runs / "MA" / "transfer.json").read_text())["standstill_params"]["standing_s"] == 99.0
+    assert json.loads((runs / "FT" / "standstill.json").read_text())["fit"]["scenarios"] == ["DR_USA_Intersection_MA"]
+    text = md.read_text()
+    assert "| held out | rules without a map (TTC rule) |" in text
+    rows = [line for line in text.splitlines() if line.startswith(("| MA |", "| FT |"))]
+    assert len(rows) == 2 and all(line.count("|") == 7 for line in rows)
+
+
 def test_calibration_folds_tool_calibrates_each_recording_by_a_fit_without_it():
     from tools.calibration_folds import cross_fitted, fit, main, score
 

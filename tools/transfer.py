@@ -10,7 +10,10 @@ skipped where ``--checkpoint X=PATH`` names an existing run or OUT/X/best.pt exi
 heuristic fitted on the training recordings of the other four only, then
 :func:`idenet_train.baselines.baseline_table` on every pair of X's ``--split`` recordings (``test``, or
 ``all`` of them: none was trained on). Writes ``OUT/X/transfer.json`` and, with ``--results``, one table per
-held-out scenario into the ``transfer`` section of that markdown file (other sections untouched).
+held-out scenario into the ``transfer`` section of that markdown file (other sections untouched), and with
+more than one held-out scenario a summary: every-pair F1 of each method per held-out scenario, and the
+network's margin over the best map-free baseline. The heuristic's fit (4-7 min of grid search a scenario)
+is kept in ``OUT/X/standstill.json`` and reused while it names the same training scenarios.
 ``--recordings K`` first builds a subset cache (links to K recordings per scenario and split) in
 OUT/cache: a quick check of the whole chain (``--recordings 1 --epochs 1``).
 """
@@ -28,8 +31,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from idenet_cli.evaluate_cmd import baseline_markdown, write_results_section  # noqa: E402
+from idenet_cli.evaluate_cmd import METHOD_NAMES, baseline_markdown, write_results_section  # noqa: E402
 
+from idenet_infer.files import atomic_write  # noqa: E402
 from idenet_train.cache import DataError, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.data_root import short_name  # noqa: E402
 from idenet_train.splits import split_of  # noqa: E402
@@ -61,6 +65,40 @@ def train_run(cache: Path, scenarios: list[str], out: Path, config: str, epochs:
         raise SystemExit(f"error: idenet train for {out} exited {code}")
 
 
+def standstill_fit(cache: Path, sources: list[str], run: Path):
+    """The standstill heuristic fitted on the training recordings of ``sources``: read from
+    ``run/standstill.json`` when that fit names the same scenarios, else fitted and kept there."""
+    from idenet_train.baselines import StandstillParams, fit_on_cache
+
+    kept = run / "standstill.json"
+    if kept.is_file():
+        record = json.loads(kept.read_text())
+        if record["fit"]["scenarios"] == sorted(sources):
+            print(f"standstill heuristic: the fit kept in {kept}", file=sys.stderr, flush=True)
+            return StandstillParams(**record["params"]), record["fit"]
+    names = ", ".join(map(short_name, sources))
+    print(f"fitting the standstill heuristic on the training recordings of {names}", file=sys.stderr, flush=True)
+    params, fit = fit_on_cache(cache, sources)
+    run.mkdir(parents=True, exist_ok=True)
+    with atomic_write(kept, "w") as fh:
+        fh.write(json.dumps({"params": params.to_dict(), "fit": fit}, indent=1) + "\n")
+    return params, fit
+
+
+def summary_markdown(tables: list[dict]) -> str:
+    """Every-pair F1 of each method per held-out scenario, and the network's margin over the best baseline."""
+    methods = list(tables[0]["methods"])
+    head = ["held out"] + [METHOD_NAMES.get(m, m) for m in methods] + ["network - best baseline"]
+    rows = []
+    for t in tables:
+        f1 = {m: t["methods"][m]["every_pair"]["f1"] for m in methods}
+        best = max(v for m, v in f1.items() if m != "network")
+        rows.append([short_name(t["heldout"])] + [f"{f1[m]:.3f}" for m in methods] + [f"{f1['network'] - best:+.3f}"])
+    return "\n".join(
+        ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *("| " + " | ".join(r) + " |" for r in rows)]
+    )
+
+
 def transfer(
     cache: Path,
     heldout: str,
@@ -75,7 +113,7 @@ def transfer(
     """One transfer run (module docstring); returns the table with the run's description."""
     import torch
 
-    from idenet_train.baselines import baseline_table, fit_on_cache
+    from idenet_train.baselines import baseline_table
     from idenet_train.dataset import load_samples
 
     torch.set_num_threads(1)
@@ -87,12 +125,7 @@ def transfer(
         checkpoint = run / "best.pt"
         if not checkpoint.is_file():
             train_run(cache, sources, run, config, epochs)
-    print(
-        f"fitting the standstill heuristic on the training recordings of {', '.join(map(short_name, sources))}",
-        file=sys.stderr,
-        flush=True,
-    )
-    params, fit = fit_on_cache(cache, sources)
+    params, fit = standstill_fit(cache, sources, run)
     samples = load_samples(cache, [target], None if split == "all" else split)
     if len(samples) == 0:
         raise DataError(f"no {split} samples of {target} in {cache}")
@@ -101,7 +134,8 @@ def transfer(
         {"standstill_fit": fit, "heldout": target, "trained_on": sources, "checkpoint": str(checkpoint), "split": split}
     )
     run.mkdir(parents=True, exist_ok=True)
-    (run / "transfer.json").write_text(json.dumps(table, indent=1, default=float) + "\n")
+    with atomic_write(run / "transfer.json", "w") as fh:
+        fh.write(json.dumps(table, indent=1, default=float) + "\n")
     return table
 
 
@@ -157,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     for t in tables:
         title = f"held out {short_name(t['heldout'])}, trained on {', '.join(map(short_name, t['trained_on']))}"
         parts.append(f"**{title}** ({t['checkpoint']})\n\n" + baseline_markdown(t, args.split))
+    if len(tables) > 1:
+        parts.insert(1, "Every-pair F1 by held-out scenario:\n\n" + summary_markdown(tables))
     text = "\n\n".join(parts)
     print(text)
     if args.results is not None:
