@@ -351,3 +351,16 @@ def test_calibration_folds_tool_calibrates_each_recording_by_a_fit_without_it():
     assert score(fit([both])(both[0]), both[1], 100)["largest_gap"] < 0.05
     assert score(np.full(10, 0.5), np.ones(10, np.int64), 100)["largest_gap"] is None  # no bin large enough
     assert main(["--data", "nowhere"]) == 1
+
+
+def test_wait_rates_tool_counts_the_flagged_waits_and_a_models_calls_on_them(waits):
+    from tools.wait_rates import wait_row
+    from tools.wait_rates import waits as flagged_waits
+
+    flagged = flagged_waits(waits)
+    # the wait with a passer ahead and the queue behind a standing car are waits; the passer behind and
+    # the 1.5 s stop are not
+    assert flagged.tolist() == [True, False, False, True]
+    row = wait_row(waits, flagged, decided=np.array([True, True, True, False]))
+    assert row == {"waits": 2, "positive_share": 0.5, "recall": 1.0, "negatives_called": 0.0}
+    assert wait_row(waits, flagged, decided=np.ones(4, bool))["negatives_called"] == 1.0

@@ -1,0 +1,117 @@
+"""How often a wait seen without a map is an interaction, scenario by scenario, and how models call them.
+
+Run from the repository root::
+
+    python tools/wait_rates.py --data cache/labels --split train --split test \\
+        --checkpoint GL=runs/xfer3-GL/best.pt --checkpoint all=models/idenet.pt
+
+A pair is a *wait* when the model's stop input flags it: one car stands longer than the stop rule's
+``stop_positive_s`` while the other enters the box ahead of it (``model.stop_features``, the last of its
+five; the map's stop line replaced by the box). For every scenario and split: the labelled waits and the
+share of them the rules call positive: where the map's stop lines lie decides that share, which is the
+precision of calling every wait, and a model that learns it from some scenarios carries it to the
+others. With ``--checkpoint X=PATH`` (X a scenario, or ``all``): that model's recall on the scenario's
+positive waits and the share of its negative waits it calls interacting, on the ``--split`` recordings
+other than train. About 5 minutes for train and test on the 2-core VM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
+from idenet_train.data_root import short_name  # noqa: E402
+from idenet_train.labels import NOT_SURE, POSITIVE  # noqa: E402
+
+
+def waits(samples, batch_size: int = 128) -> np.ndarray:
+    """Per pair: whether the stop input's 'waited' flag is set for either car at any step."""
+    import torch
+
+    from idenet_train.batching import lengths_of, make_batch, sequential_batches
+    from idenet_train.model import ModelConfig, stop_features
+
+    horizon = ModelConfig().path_horizon_s
+    flagged = np.zeros(len(samples), dtype=bool)
+    with torch.no_grad():
+        for index in sequential_batches(lengths_of(samples), batch_size):
+            batch = make_batch(samples, index)
+            raw, mask = batch.raw, batch.mask.bool()
+            features = stop_features(raw[..., 0:2], raw[..., 2:4], raw[..., 4:6], mask, horizon)
+            flagged[index] = (features[..., 4] > 0).flatten(1).any(dim=1).numpy()
+    return flagged
+
+
+def wait_row(samples, flagged: np.ndarray, decided: np.ndarray | None = None) -> dict:
+    """Labelled waits, their positive share and, given a model's decisions, its calls on them."""
+    labelled = flagged & (samples.whether != NOT_SURE)
+    positive = labelled & (samples.whether == POSITIVE)
+    row = {"waits": int(labelled.sum()), "positive_share": float(positive.sum() / max(labelled.sum(), 1))}
+    if decided is not None:
+        negative = labelled & ~positive
+        row["recall"] = float(decided[positive].mean()) if positive.any() else None
+        row["negatives_called"] = float(decided[negative].mean()) if negative.any() else None
+    return row
+
+
+def decisions(checkpoint: Path, samples) -> np.ndarray:
+    import torch
+
+    from idenet_train.checkpoint import load_checkpoint
+    from idenet_train.evaluate import predict
+
+    torch.set_num_threads(1)
+    model = load_checkpoint(checkpoint).model.eval()
+    with torch.no_grad():
+        return predict(model, samples).p_whether > model.cfg.whether_threshold
+
+
+def _f(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, default=Path("cache/labels"), help="label cache (idenet label)")
+    parser.add_argument("--split", action="append", choices=("train", "val", "test"), help="repeat; default test")
+    parser.add_argument("--checkpoint", action="append", default=[], metavar="X=PATH", help="X: a scenario or all")
+    args = parser.parse_args(argv)
+    splits = args.split or ["test"]
+    try:
+        cache = resolve_cache(args.data)
+        scenarios = resolve_scenarios(cache, None)
+        models = {}
+        for item in args.checkpoint:
+            name, sep, path = item.partition("=")
+            if not sep or not Path(path).is_file():
+                raise DataError(f"--checkpoint {item!r}: expected X=PATH of an existing checkpoint")
+            models[name if name == "all" else resolve_scenarios(cache, [name])[0]] = Path(path)
+        head = ["scenario", "split", "waits", "positive share", "model", "recall on positive waits"]
+        print("| " + " | ".join([*head, "negative waits called"]) + " |\n" + "|---" * (len(head) + 1) + "|")
+        for scenario in scenarios:
+            for split in splits:
+                samples = load_split(cache, [scenario], split)
+                flagged = waits(samples)
+                row = wait_row(samples, flagged)
+                cells = f"| {short_name(scenario)} | {split} | {row['waits']} | {row['positive_share']:.3f}"
+                print(f"{cells} | | | |", flush=True)
+                for name in (scenario, "all"):
+                    if name in models and split != "train":
+                        scored = wait_row(samples, flagged, decisions(models[name], samples))
+                        label = "trained without it" if name == scenario else "trained on all"
+                        print(f"{cells} | {label} | {_f(scored['recall'])} | {_f(scored['negatives_called'])} |")
+    except (DataError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
