@@ -13,7 +13,7 @@ heuristic fitted on the training recordings of the other four only, then
 held-out scenario into the ``transfer`` section of that markdown file (other sections untouched), and with
 more than one held-out scenario a summary: every-pair F1 of each method per held-out scenario, and the
 network's margin over the best map-free baseline. The heuristic's fit (4-7 min of grid search a scenario)
-is kept in ``OUT/X/standstill.json`` and reused while it names the same training scenarios.
+is kept in ``OUT/X/standstill.json`` and reused while it names the same cache and training scenarios.
 ``--recordings K`` first builds a subset cache (links to K recordings per scenario and split) in
 OUT/cache: a quick check of the whole chain (``--recordings 1 --epochs 1``).
 """
@@ -67,13 +67,13 @@ def train_run(cache: Path, scenarios: list[str], out: Path, config: str, epochs:
 
 def standstill_fit(cache: Path, sources: list[str], run: Path):
     """The standstill heuristic fitted on the training recordings of ``sources``: read from
-    ``run/standstill.json`` when that fit names the same scenarios, else fitted and kept there."""
+    ``run/standstill.json`` when that fit names the same cache and scenarios, else fitted and kept there."""
     from idenet_train.baselines import StandstillParams, fit_on_cache
 
-    kept = run / "standstill.json"
+    kept, where = run / "standstill.json", str(Path(cache).resolve())
     if kept.is_file():
         record = json.loads(kept.read_text())
-        if record["fit"]["scenarios"] == sorted(sources):
+        if record.get("cache") == where and record["fit"]["scenarios"] == sorted(sources):
             print(f"standstill heuristic: the fit kept in {kept}", file=sys.stderr, flush=True)
             return StandstillParams(**record["params"]), record["fit"]
     names = ", ".join(map(short_name, sources))
@@ -81,7 +81,7 @@ def standstill_fit(cache: Path, sources: list[str], run: Path):
     params, fit = fit_on_cache(cache, sources)
     run.mkdir(parents=True, exist_ok=True)
     with atomic_write(kept, "w") as fh:
-        fh.write(json.dumps({"params": params.to_dict(), "fit": fit}, indent=1) + "\n")
+        fh.write(json.dumps({"cache": where, "params": params.to_dict(), "fit": fit}, indent=1) + "\n")
     return params, fit
 
 
