@@ -323,8 +323,16 @@ def test_transfer_tool_reuses_the_kept_heuristic_fit_and_summarises_the_held_out
     assert json.loads((runs / "FT" / "standstill.json").read_text())["fit"]["scenarios"] == ["DR_USA_Intersection_MA"]
     text = md.read_text()
     assert "| held out | rules without a map (TTC rule) |" in text
-    rows = [line for line in text.splitlines() if line.startswith(("| MA |", "| FT |"))]
-    assert len(rows) == 2 and all(line.count("|") == 7 for line in rows)
+    rows = [line for line in text.splitlines() if line.startswith(("| MA |", "| FT |", "| mean of", "| pooled |"))]
+    assert len(rows) == 4 and all(line.count("|") == 7 for line in rows)
+    cell = [float(r.split(" | ")[4]) for r in rows[:3]]
+    assert cell[2] == pytest.approx((cell[0] + cell[1]) / 2, abs=1e-3)
+    # the pooled row scores every held-out pair once: F1 from the runs' summed counts
+    ma, ft = (
+        json.loads((runs / x / "transfer.json").read_text())["methods"]["network"]["every_pair"] for x in ("MA", "FT")
+    )
+    tp, fp, fn = (ma[k] + ft[k] for k in ("tp", "fp", "fn"))
+    assert rows[-1].split(" | ")[4] == f"{2 * tp / (2 * tp + fp + fn):.3f}"
 
 
 def test_calibration_folds_tool_calibrates_each_recording_by_a_fit_without_it():

@@ -86,14 +86,21 @@ def standstill_fit(cache: Path, sources: list[str], run: Path):
 
 
 def summary_markdown(tables: list[dict]) -> str:
-    """Every-pair F1 of each method per held-out scenario, and the network's margin over the best baseline."""
+    """Every-pair F1 of each method per held-out scenario, their mean (what one new map gives on average),
+    and pooled over the scenarios' pairs (each scored by the run that did not train on its scenario), with
+    the network's margin over the best baseline of the row."""
     methods = list(tables[0]["methods"])
     head = ["held out"] + [METHOD_NAMES.get(m, m) for m in methods] + ["network - best baseline"]
+    pooled = {
+        m: {k: sum(t["methods"][m]["every_pair"][k] for t in tables) for k in ("tp", "fp", "fn")} for m in methods
+    }
+    scored = [(short_name(t["heldout"]), {m: t["methods"][m]["every_pair"]["f1"] for m in methods}) for t in tables]
+    scored.append(("mean of the scenarios", {m: sum(f1[m] for _, f1 in scored) / len(tables) for m in methods}))
+    scored.append(("pooled", {m: 2 * c["tp"] / max(2 * c["tp"] + c["fp"] + c["fn"], 1) for m, c in pooled.items()}))
     rows = []
-    for t in tables:
-        f1 = {m: t["methods"][m]["every_pair"]["f1"] for m in methods}
+    for name, f1 in scored:
         best = max(v for m, v in f1.items() if m != "network")
-        rows.append([short_name(t["heldout"])] + [f"{f1[m]:.3f}" for m in methods] + [f"{f1['network'] - best:+.3f}"])
+        rows.append([name] + [f"{f1[m]:.3f}" for m in methods] + [f"{f1['network'] - best:+.3f}"])
     return "\n".join(
         ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *("| " + " | ".join(r) + " |" for r in rows)]
     )

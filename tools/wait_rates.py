@@ -12,7 +12,7 @@ share of them the rules call positive: where the map's stop lines lie decides th
 precision of calling every wait, and a model that learns it from some scenarios carries it to the
 others. With ``--checkpoint X=PATH`` (X a scenario, or ``all``): that model's recall on the scenario's
 positive waits and the share of its negative waits it calls interacting, on the ``--split`` recordings
-other than train. About 5 minutes for train and test on the 2-core VM.
+other than train. About 1-5 minutes for train and test on the 2-core VM.
 """
 
 from __future__ import annotations
