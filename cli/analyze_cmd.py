@@ -75,6 +75,15 @@ def type_check(
     noise_m: Annotated[float, typer.Option("--noise-m", min=0.0, help="Position noise (m) of the noise test.")] = 0.1,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the subsampling, rotations and noise.")] = 0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the report as JSON.")] = None,
+    scenario: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--scenario",
+            "-s",
+            help="Check on these scenarios' recordings (repeat; default: the checkpoint's training scenarios). "
+            "One the model never saw checks whether its type names carry to a new map.",
+        ),
+    ] = None,
 ) -> None:
     """Are the types stable and robust? Names given on train, val and test separately with their margins;
     per-frame type agreement under a mirror image, a rotation and position noise; train/test share gap.
@@ -86,7 +95,9 @@ def type_check(
     from idenet_viz.analyze_run import run_type_check, type_check_lines
 
     with user_errors():
-        result = run_type_check(checkpoint, data, max_pairs, noise_m, seed, log=lambda msg: typer.echo(msg, err=True))
+        result = run_type_check(
+            checkpoint, data, max_pairs, noise_m, seed, log=lambda msg: typer.echo(msg, err=True), scenarios=scenario
+        )
     for line in type_check_lines(result):
         typer.echo(line)
     if json_out is not None:

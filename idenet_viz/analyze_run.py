@@ -205,21 +205,25 @@ def run_type_check(
     noise_m: float = 0.1,
     seed: int = 0,
     log: Callable[[str], None] = print,
+    scenarios: list[str] | None = None,
 ) -> dict:
     """Whether the types are stable and robust (:mod:`idenet_train.type_analysis`): the names given on the
     train, val and test recordings separately (each on the balanced pairs training names them on,
-    :func:`idenet_train.train.naming_pairs`) with their margins; per-frame agreement on test pairs under a
-    mirror image, a rotation and ``noise_m`` of position noise; the train/test type-share gap over every
-    pair (each split subsampled to ``max_pairs``)."""
+    :func:`idenet_train.train.naming_pairs`) with their margins, and whether they are the checkpoint's;
+    per-frame agreement on test pairs under a mirror image, a rotation and ``noise_m`` of position noise;
+    the train/test type-share gap over every pair (each split subsampled to ``max_pairs``).
+
+    ``scenarios`` (default: the checkpoint's training scenarios) picks the recordings; a scenario the model
+    never saw (a transfer run's held-out one) checks whether its names carry to a new map."""
     from idenet_train import type_analysis
-    from idenet_train.cache import load_split, resolve_cache
+    from idenet_train.cache import load_split, resolve_cache, resolve_scenarios
     from idenet_train.checkpoint import load_checkpoint
     from idenet_train.evaluate import predict
     from idenet_train.train import naming_pairs
 
     ckpt = load_checkpoint(checkpoint)
     cache = resolve_cache(cache)
-    scenarios = _scenarios(ckpt, cache)
+    scenarios = resolve_scenarios(cache, scenarios) if scenarios else _scenarios(ckpt, cache)
     rng = np.random.default_rng(seed)
     every = {split: load_split(cache, scenarios, split) for split in ("train", "val", "test")}
     naming = {split: naming_pairs(s, seed) for split, s in every.items()}  # training's limit, 6,000 pairs
@@ -245,9 +249,11 @@ def run_type_check(
     both = [s for s in by_scenario["train"] if s in by_scenario["test"]]
     return {
         "checkpoint": str(checkpoint),
+        "scenarios": scenarios,
         "checkpoint_type_names": list(ckpt.type_names),
         "type_names": type_names,
         "names": names,
+        "names_are_the_checkpoints": all(e["names"] == list(ckpt.type_names) for e in names["splits"].values()),
         "robustness": robust,
         "trajectory": trajectory,
         "type_shares": shares,
@@ -272,6 +278,8 @@ def type_check_lines(result: dict) -> list[str]:
         f"names agree across splits: {names['agree']}; smallest margin {_share(names['min_margin'])} "
         f"(>= {names['margin_limit']:.2f}): {mark[names['stable']]}"
     )
+    where = ", ".join(map(short_name, result["scenarios"]))
+    lines.append(f"names on {where} are the checkpoint's: {result['names_are_the_checkpoints']}")
     robust = result["robustness"]
     for kind in ("mirror", "rotation", "noise"):
         entry = robust[kind]

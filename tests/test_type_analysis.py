@@ -322,6 +322,44 @@ def test_type_check_command_prints_names_robustness_and_share_gap(tmp_path):
     assert "largest gap within each scenario: FT" in result.output
 
 
+def test_type_check_on_a_chosen_scenario_reads_only_its_recordings_and_compares_the_names(tmp_path):
+    from idenet_cli.main import _register, app
+    from typer.testing import CliRunner
+
+    from idenet_train.checkpoint import Checkpoint, save_checkpoint
+    from idenet_train.dataset import save_samples
+    from idenet_train.model import PRESETS
+
+    torch.manual_seed(0)
+    model = IDENet(PRESETS["small"]).eval()
+    with torch.no_grad():
+        model.when_head[-1].bias.fill_(6.0)
+    save_checkpoint(tmp_path / "best.pt", Checkpoint(model, type_names=["Noticing", "Yielding", "Caution"]))
+    for scenario, seed in (("DR_USA_Roundabout_FT", 0), ("DR_USA_Intersection_MA", 10)):
+        for k, rec in enumerate(("vehicle_tracks_000", "vehicle_tracks_001", "vehicle_tracks_002")):
+            samples = make_samples(n=16, seed=seed + k, recording=rec, scenario=scenario)
+            save_samples(samples, tmp_path / "cache" / scenario / f"{rec}.npz")
+    _register()
+    args = [
+        "type-check",
+        str(tmp_path / "best.pt"),
+        "--data",
+        str(tmp_path / "cache"),
+        "--json",
+        str(tmp_path / "r.json"),
+    ]
+    result = CliRunner().invoke(app, [*args, "--scenario", "MA"])
+    assert result.exit_code == 0, result.output
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["scenarios"] == ["DR_USA_Intersection_MA"]
+    assert set(report["share_gap_by_scenario"]) == {"DR_USA_Intersection_MA"}
+    named = [entry["names"] for entry in report["names"]["splits"].values()]
+    assert report["names_are_the_checkpoints"] == all(n == ["Noticing", "Yielding", "Caution"] for n in named)
+    assert f"names on MA are the checkpoint's: {report['names_are_the_checkpoints']}" in result.output
+    unknown = CliRunner().invoke(app, [*args, "--scenario", "XX"])
+    assert unknown.exit_code != 0 and "XX" in unknown.output and "Traceback" not in unknown.output
+
+
 def load_samples_steps(cache, split) -> int:
     from idenet_train.dataset import load_samples
 
