@@ -333,6 +333,11 @@ def test_transfer_tool_reuses_the_kept_heuristic_fit_and_summarises_the_held_out
     )
     tp, fp, fn = (ma[k] + ft[k] for k in ("tp", "fp", "fn"))
     assert rows[-1].split(" | ")[4] == f"{2 * tp / (2 * tp + fp + fn):.3f}"
+    # ... while its inputs are the same: another training recording (a larger subset, new labels) refits
+    record["inputs"]["files"].append("DR_USA_Roundabout_FT/vehicle_tracks_099.npz:1")
+    kept.write_text(json.dumps(record))
+    assert main([*args, "--heldout", "MA"]) == 0
+    assert json.loads(kept.read_text())["params"]["standing_s"] != 99.0
 
 
 def test_calibration_folds_tool_calibrates_each_recording_by_a_fit_without_it():
@@ -361,6 +366,31 @@ def test_calibration_folds_tool_calibrates_each_recording_by_a_fit_without_it():
     assert main(["--data", "nowhere"]) == 1
 
 
+def test_transfer_summary_leaves_out_an_f1_that_does_not_exist():
+    from tools.transfer import summary_markdown
+
+    def table(heldout: str, counts: dict[str, tuple[int, int, int]]) -> dict:
+        def f1(tp: int, fp: int, fn: int) -> float | None:
+            return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else None
+
+        return {
+            "heldout": heldout,
+            "methods": {
+                m: {"every_pair": dict(zip(("tp", "fp", "fn"), c, strict=True), f1=f1(*c))} for m, c in counts.items()
+            },
+        }
+
+    tables = [
+        table("DR_USA_Roundabout_FT", {"rules_no_map": (5, 0, 5), "network": (9, 1, 1)}),
+        table("DR_USA_Intersection_MA", {"rules_no_map": (0, 0, 0), "network": (0, 2, 0)}),  # no positive
+    ]
+    rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in summary_markdown(tables).splitlines()[2:]}
+    assert rows["FT"] == ["0.667", "0.900", "+0.233 |"]
+    assert rows["MA"] == ["n/a", "0.000", "n/a |"]
+    assert rows["mean of the scenarios"] == ["0.667", "0.450", "-0.217 |"]  # the rule's mean has FT alone
+    assert rows["pooled"] == ["0.667", f"{18 / 22:.3f}", f"{18 / 22 - 2 / 3:+.3f} |"]  # network: 9 tp, 3 fp, 1 fn
+
+
 def test_wait_rates_tool_counts_the_flagged_waits_and_a_models_calls_on_them(waits):
     from tools.wait_rates import wait_row
     from tools.wait_rates import waits as flagged_waits
@@ -372,3 +402,16 @@ def test_wait_rates_tool_counts_the_flagged_waits_and_a_models_calls_on_them(wai
     row = wait_row(waits, flagged, decided=np.array([True, True, True, False]))
     assert row == {"waits": 2, "positive_share": 0.5, "recall": 1.0, "negatives_called": 0.0}
     assert wait_row(waits, flagged, decided=np.ones(4, bool))["negatives_called"] == 1.0
+    # a not-sure pair is no labelled wait; without waits there is no share
+    unsure = waits.subset(np.arange(4))
+    unsure.whether[3] = NOT_SURE
+    assert wait_row(unsure, flagged) == {"waits": 1, "positive_share": 1.0}
+    assert wait_row(waits, np.zeros(4, bool))["positive_share"] is None
+
+
+def test_wait_rates_tool_refuses_a_missing_cache_in_one_line(tmp_path, capsys):
+    from tools.wait_rates import main
+
+    assert main(["--data", str(tmp_path / "nowhere")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1

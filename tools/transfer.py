@@ -12,8 +12,9 @@ heuristic fitted on the training recordings of the other four only, then
 ``all`` of them: none was trained on). Writes ``OUT/X/transfer.json`` and, with ``--results``, one table per
 held-out scenario into the ``transfer`` section of that markdown file (other sections untouched), and with
 more than one held-out scenario a summary: every-pair F1 of each method per held-out scenario, and the
-network's margin over the best map-free baseline. The heuristic's fit (4-7 min of grid search a scenario)
-is kept in ``OUT/X/standstill.json`` and reused while it names the same cache and training scenarios.
+network's margin over the best map-free baseline. The heuristic's fit (4-10 min of grid search a scenario)
+is kept in ``OUT/X/standstill.json`` and reused while its inputs (cache, training recordings, grid) are the
+same.
 ``--recordings K`` first builds a subset cache (links to K recordings per scenario and split) in
 OUT/cache: a quick check of the whole chain (``--recordings 1 --epochs 1``).
 """
@@ -34,6 +35,7 @@ sys.path.insert(0, str(REPO))
 from idenet_cli.evaluate_cmd import METHOD_NAMES, baseline_markdown, write_results_section  # noqa: E402
 
 from idenet_infer.files import atomic_write  # noqa: E402
+from idenet_train.baselines import StandstillParams  # noqa: E402
 from idenet_train.cache import DataError, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.data_root import short_name  # noqa: E402
 from idenet_train.splits import split_of  # noqa: E402
@@ -65,15 +67,35 @@ def train_run(cache: Path, scenarios: list[str], out: Path, config: str, epochs:
         raise SystemExit(f"error: idenet train for {out} exited {code}")
 
 
-def standstill_fit(cache: Path, sources: list[str], run: Path):
-    """The standstill heuristic fitted on the training recordings of ``sources``: read from
-    ``run/standstill.json`` when that fit names the same cache and scenarios, else fitted and kept there."""
-    from idenet_train.baselines import StandstillParams, fit_on_cache
+def fit_inputs(cache: Path, sources: list[str]) -> dict:
+    """What a standstill fit depends on: the cache, the training recordings of ``sources`` (name and size,
+    so that regenerated labels or a larger ``--recordings`` subset refit) and the search grid."""
+    from idenet_train.baselines import GRID
 
-    kept, where = run / "standstill.json", str(Path(cache).resolve())
+    cache = Path(cache).resolve()
+    files = sorted(
+        f"{scenario}/{f.name}:{f.stat().st_size}"
+        for scenario in sources
+        for f in (cache / scenario).glob("*.npz")
+        if split_of(f.stem) == "train"
+    )
+    return {
+        "cache": str(cache),
+        "scenarios": sorted(sources),
+        "files": files,
+        "grid": {k: list(v) for k, v in GRID.items()},
+    }
+
+
+def standstill_fit(cache: Path, sources: list[str], run: Path) -> tuple[StandstillParams, dict]:
+    """The standstill heuristic fitted on the training recordings of ``sources`` (4-10 min of grid search):
+    read from ``run/standstill.json`` when that fit had the same :func:`fit_inputs`, else fitted and kept."""
+    from idenet_train.baselines import fit_on_cache
+
+    kept, inputs = run / "standstill.json", fit_inputs(cache, sources)
     if kept.is_file():
         record = json.loads(kept.read_text())
-        if record.get("cache") == where and record["fit"]["scenarios"] == sorted(sources):
+        if record.get("inputs") == inputs:
             print(f"standstill heuristic: the fit kept in {kept}", file=sys.stderr, flush=True)
             return StandstillParams(**record["params"]), record["fit"]
     names = ", ".join(map(short_name, sources))
@@ -81,26 +103,34 @@ def standstill_fit(cache: Path, sources: list[str], run: Path):
     params, fit = fit_on_cache(cache, sources)
     run.mkdir(parents=True, exist_ok=True)
     with atomic_write(kept, "w") as fh:
-        fh.write(json.dumps({"cache": where, "params": params.to_dict(), "fit": fit}, indent=1) + "\n")
+        fh.write(json.dumps({"inputs": inputs, "params": params.to_dict(), "fit": fit}, indent=1) + "\n")
     return params, fit
 
 
+def _f1(tp: int, fp: int, fn: int) -> float | None:
+    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else None
+
+
 def summary_markdown(tables: list[dict]) -> str:
-    """Every-pair F1 of each method per held-out scenario, their mean (what one new map gives on average),
-    and pooled over the scenarios' pairs (each scored by the run that did not train on its scenario), with
-    the network's margin over the best baseline of the row."""
+    """Every-pair F1 of each method per held-out scenario, their mean (what one new map gives on average;
+    its margin is the network's mean less the best baseline's mean), and pooled over the scenarios' pairs
+    (each scored by the run that did not train on its scenario), with the network's margin over the best
+    baseline of the row. A scenario without labelled pairs has no F1 (n/a) and no part in the mean."""
     methods = list(tables[0]["methods"])
     head = ["held out"] + [METHOD_NAMES.get(m, m) for m in methods] + ["network - best baseline"]
-    pooled = {
-        m: {k: sum(t["methods"][m]["every_pair"][k] for t in tables) for k in ("tp", "fp", "fn")} for m in methods
-    }
+    counts = {m: [sum(t["methods"][m]["every_pair"][k] for t in tables) for k in ("tp", "fp", "fn")] for m in methods}
     scored = [(short_name(t["heldout"]), {m: t["methods"][m]["every_pair"]["f1"] for m in methods}) for t in tables]
-    scored.append(("mean of the scenarios", {m: sum(f1[m] for _, f1 in scored) / len(tables) for m in methods}))
-    scored.append(("pooled", {m: 2 * c["tp"] / max(2 * c["tp"] + c["fp"] + c["fn"], 1) for m, c in pooled.items()}))
+    means = {}
+    for m in methods:
+        known = [f1[m] for _, f1 in scored if f1[m] is not None]
+        means[m] = sum(known) / len(known) if known else None
+    scored += [("mean of the scenarios", means), ("pooled", {m: _f1(*c) for m, c in counts.items()})]
     rows = []
     for name, f1 in scored:
-        best = max(v for m, v in f1.items() if m != "network")
-        rows.append([name] + [f"{f1[m]:.3f}" for m in methods] + [f"{f1['network'] - best:+.3f}"])
+        baselines = [v for m, v in f1.items() if m != "network" and v is not None]
+        margin = f1.get("network") is not None and baselines
+        cells = ["n/a" if f1[m] is None else f"{f1[m]:.3f}" for m in methods]
+        rows.append([name, *cells, f"{f1['network'] - max(baselines):+.3f}" if margin else "n/a"])
     return "\n".join(
         ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *("| " + " | ".join(r) + " |" for r in rows)]
     )

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -28,11 +29,13 @@ sys.path.insert(0, str(REPO))
 
 from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.data_root import short_name  # noqa: E402
+from idenet_train.dataset import Samples  # noqa: E402
 from idenet_train.labels import NOT_SURE, POSITIVE  # noqa: E402
 
 
-def waits(samples, batch_size: int = 128) -> np.ndarray:
-    """Per pair: whether the stop input's 'waited' flag is set for either car at any step."""
+def waits(samples: Samples, batch_size: int = 128) -> np.ndarray:
+    """Per pair: whether the stop input's 'waited' flag is set for either car at any step (computed as the
+    model computes it, from the raw features, so that the count is of what the network is shown)."""
     import torch
 
     from idenet_train.batching import lengths_of, make_batch, sequential_batches
@@ -49,11 +52,13 @@ def waits(samples, batch_size: int = 128) -> np.ndarray:
     return flagged
 
 
-def wait_row(samples, flagged: np.ndarray, decided: np.ndarray | None = None) -> dict:
-    """Labelled waits, their positive share and, given a model's decisions, its calls on them."""
+def wait_row(samples: Samples, flagged: np.ndarray, decided: np.ndarray | None = None) -> dict:
+    """Labelled waits, their positive share (None without waits) and, given a model's decisions, its calls
+    on them."""
     labelled = flagged & (samples.whether != NOT_SURE)
     positive = labelled & (samples.whether == POSITIVE)
-    row = {"waits": int(labelled.sum()), "positive_share": float(positive.sum() / max(labelled.sum(), 1))}
+    share = float(positive.sum() / labelled.sum()) if labelled.any() else None
+    row = {"waits": int(labelled.sum()), "positive_share": share}
     if decided is not None:
         negative = labelled & ~positive
         row["recall"] = float(decided[positive].mean()) if positive.any() else None
@@ -61,19 +66,26 @@ def wait_row(samples, flagged: np.ndarray, decided: np.ndarray | None = None) ->
     return row
 
 
-def decisions(checkpoint: Path, samples) -> np.ndarray:
+def decider(checkpoint: Path) -> Callable[[Samples], np.ndarray]:
+    """The checkpoint's pair decisions, as the evaluation's network row makes them (``baselines.network``);
+    the model is loaded once."""
     import torch
 
+    from idenet_train.baselines import network
     from idenet_train.checkpoint import load_checkpoint
-    from idenet_train.evaluate import predict
 
     torch.set_num_threads(1)
     model = load_checkpoint(checkpoint).model.eval()
-    with torch.no_grad():
-        return predict(model, samples).p_whether > model.cfg.whether_threshold
+
+    def decide(samples: Samples) -> np.ndarray:
+        with torch.no_grad():
+            return network(model, samples)[0].decided
+
+    return decide
 
 
 def _f(x: float | None) -> str:
+    """A share for the table; n/a where there is none."""
     return "n/a" if x is None else f"{x:.3f}"
 
 
@@ -92,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             name, sep, path = item.partition("=")
             if not sep or not Path(path).is_file():
                 raise DataError(f"--checkpoint {item!r}: expected X=PATH of an existing checkpoint")
-            models[name if name == "all" else resolve_scenarios(cache, [name])[0]] = Path(path)
+            models[name if name == "all" else resolve_scenarios(cache, [name])[0]] = decider(Path(path))
         head = ["scenario", "split", "waits", "positive share", "model", "recall on positive waits"]
         print("| " + " | ".join([*head, "negative waits called"]) + " |\n" + "|---" * (len(head) + 1) + "|")
         for scenario in scenarios:
@@ -100,11 +112,11 @@ def main(argv: list[str] | None = None) -> int:
                 samples = load_split(cache, [scenario], split)
                 flagged = waits(samples)
                 row = wait_row(samples, flagged)
-                cells = f"| {short_name(scenario)} | {split} | {row['waits']} | {row['positive_share']:.3f}"
+                cells = f"| {short_name(scenario)} | {split} | {row['waits']} | {_f(row['positive_share'])}"
                 print(f"{cells} | | | |", flush=True)
                 for name in (scenario, "all"):
                     if name in models and split != "train":
-                        scored = wait_row(samples, flagged, decisions(models[name], samples))
+                        scored = wait_row(samples, flagged, models[name](samples))
                         label = "trained without it" if name == scenario else "trained on all"
                         print(f"{cells} | {label} | {_f(scored['recall'])} | {_f(scored['negatives_called'])} |")
     except (DataError, ValueError) as err:
