@@ -415,3 +415,33 @@ def test_wait_rates_tool_refuses_a_missing_cache_in_one_line(tmp_path, capsys):
     assert main(["--data", str(tmp_path / "nowhere")]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_seed_spread_tool_tabulates_each_runs_validation_and_test_figures(tmp_path, capsys):
+    from idenet_train.checkpoint import Checkpoint, save_checkpoint
+    from idenet_train.model import PRESETS, IDENet
+    from tools.seed_spread import main
+
+    val = {"every_pair": {"f1": 0.871, "when_iou_acc": 0.943}}
+    save_checkpoint(tmp_path / "best.pt", Checkpoint(IDENet(PRESETS["small"]), ["a", "b", "c"], metrics={"val": val}))
+    scenarios = {f"DR_USA_{k}": {"f1": f} for k, f in (("Roundabout_SR", 0.5), ("Intersection_GL", 0.9))}
+    every = {
+        "precision": 0.8,
+        "recall": 0.9,
+        "f1": 0.847,
+        "scenarios": scenarios,
+        "sources": {"stop": {"recall": 0.75}},
+        "when_iou_acc": 0.95,
+        "calibration": {"ece": 0.012},
+    }
+    network = {"every_pair": every, "balanced": {"whether_acc": 0.97, "when_iou_acc": 0.95}}
+    (tmp_path / "test.json").write_text(json.dumps({"baselines": {"methods": {"network": network}}}))
+    (tmp_path / "tc.json").write_text(json.dumps({"names": {"agree": True}, "share_gap": {"gap": 0.031}}))
+    run = f"s1={tmp_path / 'best.pt'}:{tmp_path / 'test.json'}:{tmp_path / 'tc.json'}"
+    assert main(["--run", run]) == 0
+    line = capsys.readouterr().out.splitlines()[2]
+    assert line == (
+        "| s1 | 0.871 / 0.943 | 0.800 | 0.900 | **0.847** | 0.900 / 0.500 | 0.750 | 0.950 | 0.970 / 0.950 | 0.012 "
+        "| True / 0.031 |"
+    )  # scenarios in the tables' order, GL before SR
+    assert main(["--run", f"s1={tmp_path / 'missing.pt'}:{tmp_path / 'test.json'}"]) == 1
