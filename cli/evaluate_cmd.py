@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import shlex
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated
 
@@ -164,6 +165,16 @@ def format_extras(extras: dict | None) -> str:
     return "\n".join(lines)
 
 
+def markdown_row(cells: Sequence[str]) -> str:
+    """One row of a markdown table."""
+    return "| " + " | ".join(cells) + " |"
+
+
+def markdown_head(head: Sequence[str]) -> str:
+    """A markdown table's header row and the rule under it."""
+    return markdown_row(head) + "\n|" + "---|" * len(head)
+
+
 def baseline_markdown(table: dict, split: str) -> str:
     """The baseline table as markdown: one row per method (see the module docstring of idenet_train.baselines)."""
     methods = table["methods"]
@@ -200,9 +211,8 @@ def baseline_markdown(table: dict, split: str) -> str:
         f"{split}: {table['n_pairs']} pairs ({any_method['n_labelled']} labelled, {any_method['n_positive']} "
         f"positive: {n_src['stop']} stop rule only, {n_src['ttc']} TTC rule only, {n_src['both']} both)",
         "",
-        "| " + " | ".join(head) + " |",
-        "|" + "---|" * len(head),
-        *("| " + " | ".join(r) + " |" for r in rows),
+        markdown_head(head),
+        *map(markdown_row, rows),
         "",
         f"Standstill constants: {params}.",
     ]

@@ -36,6 +36,7 @@ import torch
 from idenet_train.dataset import ragged_rows
 from idenet_train.evaluate import (
     Predictions,
+    detection_metrics,
     every_pair_metrics,
     length_bins,
     predict,
@@ -327,10 +328,8 @@ def standstill(
 
 
 def _f1(labels: np.ndarray, decided: np.ndarray) -> float:
-    y, d = labels == POSITIVE, decided[labels != NOT_SURE]
-    y = y[labels != NOT_SURE]
-    tp, fp, fn = int((y & d).sum()), int((~y & d).sum()), int((y & ~d).sum())
-    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 0.0
+    """Every-pair F1 for the grid search: 0 where there is nothing to score."""
+    return detection_metrics(labels, decided)["f1"] or 0.0
 
 
 def fit_standstill(

@@ -209,6 +209,15 @@ def load_samples(
     or short names such as ``FT``) and one split (``"train"``, ``"val"``, ``"test"``; see
     :mod:`idenet_train.splits`). Every pair, or with ``balanced`` the paper's balanced subset of them
     (:func:`balance` per scenario over the loaded recordings, ``seed``)."""
+    samples = Samples.concat([_load_one(f) for f in cache_files(cache_dir, scenarios, split)])
+    return balance(samples, seed) if balanced else samples
+
+
+def cache_files(
+    cache_dir: str | os.PathLike, scenarios: Sequence[str] | None = None, split: str | None = None
+) -> list[Path]:
+    """The recording files :func:`load_samples` reads: ``cache_dir/<scenario>/<recording>.npz`` of the
+    scenarios (full or short names; all by default) and the split (all by default), in loading order."""
     root = Path(cache_dir)
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: no sample cache (run `idenet label --out {root}`)")
@@ -216,6 +225,4 @@ def load_samples(
     if scenarios is not None:
         wanted = {s.lower() for s in scenarios}
         folders = [p for p in folders if p.name.lower() in wanted or p.name.split("_")[-1].lower() in wanted]
-    files = [f for d in folders for f in sorted(d.glob("*.npz")) if split is None or split_of(f.stem) == split]
-    samples = Samples.concat([_load_one(f) for f in files])
-    return balance(samples, seed) if balanced else samples
+    return [f for d in folders for f in sorted(d.glob("*.npz")) if split is None or split_of(f.stem) == split]

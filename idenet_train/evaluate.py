@@ -274,6 +274,11 @@ def _finite(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
+def f1_score(tp: int, fp: int, fn: int) -> float | None:
+    """F1 from the counts; None where there is nothing to score (no positive label and no positive call)."""
+    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else None
+
+
 def detection_metrics(labels: np.ndarray, decided: np.ndarray) -> dict:
     """Precision, recall and F1 of ``decided`` against ``labels`` (1/0; -100 left out), with the counts."""
     labelled = labels != -100
@@ -281,8 +286,7 @@ def detection_metrics(labels: np.ndarray, decided: np.ndarray) -> dict:
     tp, fp, fn = int((y & d).sum()), int((~y & d).sum()), int((y & ~d).sum())
     precision = tp / (tp + fp) if tp + fp else None
     recall = tp / (tp + fn) if tp + fn else None
-    f1 = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else None
-    return {"precision": precision, "recall": recall, "f1": f1, "tp": tp, "fp": fp, "fn": fn}
+    return {"precision": precision, "recall": recall, "f1": f1_score(tp, fp, fn), "tp": tp, "fp": fp, "fn": fn}
 
 
 def calibration_error(labels: np.ndarray, p: np.ndarray, bins: int = 10) -> dict:

@@ -23,6 +23,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from idenet_cli.evaluate_cmd import markdown_head, markdown_row  # noqa: E402
+
 HEAD = [
     "run",
     "val F1 / when",
@@ -45,7 +47,7 @@ def row(name: str, checkpoint: Path, test: Path, type_check: Path | None) -> lis
     val = load_checkpoint(checkpoint).metrics["val"]["every_pair"]
     net = json.loads(test.read_text())["baselines"]["methods"]["network"]
     e, b = net["every_pair"], net["balanced"]
-    per = " / ".join(f"{e['scenarios'][s]['f1']:.3f}" for s in sorted(e["scenarios"], key=_order))
+    per = " / ".join(f"{e['scenarios'][s]['f1']:.3f}" for s in sorted(e["scenarios"]))  # GL, MA, EP, FT, SR
     types = "n/a"
     if type_check is not None:
         t = json.loads(type_check.read_text())
@@ -65,11 +67,6 @@ def row(name: str, checkpoint: Path, test: Path, type_check: Path | None) -> lis
     ]
 
 
-def _order(scenario: str) -> int:
-    """GL, MA, EP, FT, SR: the order of the project's tables."""
-    return [s in scenario for s in ("_GL", "_MA", "_EP", "_FT", "_SR")].index(True)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -87,9 +84,9 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 1
         rows.append(row(name, parts[0], parts[1], parts[2] if len(parts) == 3 else None))
-    print("| " + " | ".join(HEAD) + " |\n" + "|---" * len(HEAD) + "|")
+    print(markdown_head(HEAD))
     for r in rows:
-        print("| " + " | ".join(r) + " |")
+        print(markdown_row(r))
     return 0
 
 

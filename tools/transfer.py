@@ -32,12 +32,19 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from idenet_cli.evaluate_cmd import METHOD_NAMES, baseline_markdown, write_results_section  # noqa: E402
+from idenet_cli.evaluate_cmd import (  # noqa: E402
+    METHOD_NAMES,
+    baseline_markdown,
+    markdown_head,
+    markdown_row,
+    write_results_section,
+)
 
 from idenet_infer.files import atomic_write  # noqa: E402
 from idenet_train.baselines import StandstillParams  # noqa: E402
 from idenet_train.cache import DataError, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.data_root import short_name  # noqa: E402
+from idenet_train.evaluate import f1_score  # noqa: E402
 from idenet_train.splits import split_of  # noqa: E402
 
 
@@ -71,20 +78,12 @@ def fit_inputs(cache: Path, sources: list[str]) -> dict:
     """What a standstill fit depends on: the cache, the training recordings of ``sources`` (name and size,
     so that regenerated labels or a larger ``--recordings`` subset refit) and the search grid."""
     from idenet_train.baselines import GRID
+    from idenet_train.dataset import cache_files
 
     cache = Path(cache).resolve()
-    files = sorted(
-        f"{scenario}/{f.name}:{f.stat().st_size}"
-        for scenario in sources
-        for f in (cache / scenario).glob("*.npz")
-        if split_of(f.stem) == "train"
-    )
-    return {
-        "cache": str(cache),
-        "scenarios": sorted(sources),
-        "files": files,
-        "grid": {k: list(v) for k, v in GRID.items()},
-    }
+    files = sorted(f"{f.parent.name}/{f.name}:{f.stat().st_size}" for f in cache_files(cache, sources, "train"))
+    grid = {k: list(v) for k, v in GRID.items()}
+    return {"cache": str(cache), "scenarios": sorted(sources), "files": files, "grid": grid}
 
 
 def standstill_fit(cache: Path, sources: list[str], run: Path) -> tuple[StandstillParams, dict]:
@@ -107,10 +106,6 @@ def standstill_fit(cache: Path, sources: list[str], run: Path) -> tuple[Standsti
     return params, fit
 
 
-def _f1(tp: int, fp: int, fn: int) -> float | None:
-    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else None
-
-
 def summary_markdown(tables: list[dict]) -> str:
     """Every-pair F1 of each method per held-out scenario, their mean (what one new map gives on average;
     its margin is the network's mean less the best baseline's mean), and pooled over the scenarios' pairs
@@ -124,16 +119,14 @@ def summary_markdown(tables: list[dict]) -> str:
     for m in methods:
         known = [f1[m] for _, f1 in scored if f1[m] is not None]
         means[m] = sum(known) / len(known) if known else None
-    scored += [("mean of the scenarios", means), ("pooled", {m: _f1(*c) for m, c in counts.items()})]
+    scored += [("mean of the scenarios", means), ("pooled", {m: f1_score(*c) for m, c in counts.items()})]
     rows = []
     for name, f1 in scored:
         baselines = [v for m, v in f1.items() if m != "network" and v is not None]
         margin = f1.get("network") is not None and baselines
         cells = ["n/a" if f1[m] is None else f"{f1[m]:.3f}" for m in methods]
         rows.append([name, *cells, f"{f1['network'] - max(baselines):+.3f}" if margin else "n/a"])
-    return "\n".join(
-        ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *("| " + " | ".join(r) + " |" for r in rows)]
-    )
+    return "\n".join([markdown_head(head), *map(markdown_row, rows)])
 
 
 def transfer(

@@ -27,6 +27,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from idenet_cli.evaluate_cmd import markdown_head, markdown_row  # noqa: E402
+
 from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.data_root import short_name  # noqa: E402
 from idenet_train.dataset import Samples  # noqa: E402
@@ -106,19 +108,19 @@ def main(argv: list[str] | None = None) -> int:
                 raise DataError(f"--checkpoint {item!r}: expected X=PATH of an existing checkpoint")
             models[name if name == "all" else resolve_scenarios(cache, [name])[0]] = decider(Path(path))
         head = ["scenario", "split", "waits", "positive share", "model", "recall on positive waits"]
-        print("| " + " | ".join([*head, "negative waits called"]) + " |\n" + "|---" * (len(head) + 1) + "|")
+        print(markdown_head([*head, "negative waits called"]))
         for scenario in scenarios:
             for split in splits:
                 samples = load_split(cache, [scenario], split)
                 flagged = waits(samples)
                 row = wait_row(samples, flagged)
-                cells = f"| {short_name(scenario)} | {split} | {row['waits']} | {_f(row['positive_share'])}"
-                print(f"{cells} | | | |", flush=True)
+                cells = [short_name(scenario), split, str(row["waits"]), _f(row["positive_share"])]
+                print(markdown_row(cells) + " | | |", flush=True)  # the model's three cells empty
                 for name in (scenario, "all"):
                     if name in models and split != "train":
                         scored = wait_row(samples, flagged, models[name](samples))
                         label = "trained without it" if name == scenario else "trained on all"
-                        print(f"{cells} | {label} | {_f(scored['recall'])} | {_f(scored['negatives_called'])} |")
+                        print(markdown_row([*cells, label, _f(scored["recall"]), _f(scored["negatives_called"])]))
     except (DataError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
