@@ -283,19 +283,26 @@ def test_idenet_tag_version_prints_the_model_and_its_names(tmp_path):
     assert shipped.exit_code == 0 and "model idenet-" in shipped.output
 
 
-def test_type_check_command_prints_names_robustness_and_share_gap(tmp_path):
-    from idenet_cli.main import _register, app
-    from typer.testing import CliRunner
-
+def _save_windowed_checkpoint(path) -> None:
+    """An untrained small model whose when head puts every step inside the window (so every step has a
+    type to check), named Noticing, Yielding, Caution."""
     from idenet_train.checkpoint import Checkpoint, save_checkpoint
-    from idenet_train.dataset import save_samples
     from idenet_train.model import PRESETS
 
     torch.manual_seed(0)
     model = IDENet(PRESETS["small"]).eval()
     with torch.no_grad():
-        model.when_head[-1].bias.fill_(6.0)  # every step inside the window
-    save_checkpoint(tmp_path / "best.pt", Checkpoint(model, type_names=["Noticing", "Yielding", "Caution"]))
+        model.when_head[-1].bias.fill_(6.0)
+    save_checkpoint(path, Checkpoint(model, type_names=["Noticing", "Yielding", "Caution"]))
+
+
+def test_type_check_command_prints_names_robustness_and_share_gap(tmp_path):
+    from idenet_cli.main import _register, app
+    from typer.testing import CliRunner
+
+    from idenet_train.dataset import save_samples
+
+    _save_windowed_checkpoint(tmp_path / "best.pt")
     for k, rec in enumerate(("vehicle_tracks_000", "vehicle_tracks_001", "vehicle_tracks_002")):  # test, val, train
         save_samples(make_samples(n=16, seed=k, recording=rec), tmp_path / "cache/DR_USA_Roundabout_FT" / f"{rec}.npz")
     _register()
@@ -326,15 +333,9 @@ def test_type_check_on_a_chosen_scenario_reads_only_its_recordings_and_compares_
     from idenet_cli.main import _register, app
     from typer.testing import CliRunner
 
-    from idenet_train.checkpoint import Checkpoint, save_checkpoint
     from idenet_train.dataset import save_samples
-    from idenet_train.model import PRESETS
 
-    torch.manual_seed(0)
-    model = IDENet(PRESETS["small"]).eval()
-    with torch.no_grad():
-        model.when_head[-1].bias.fill_(6.0)
-    save_checkpoint(tmp_path / "best.pt", Checkpoint(model, type_names=["Noticing", "Yielding", "Caution"]))
+    _save_windowed_checkpoint(tmp_path / "best.pt")
     for scenario, seed in (("DR_USA_Roundabout_FT", 0), ("DR_USA_Intersection_MA", 10)):
         for k, rec in enumerate(("vehicle_tracks_000", "vehicle_tracks_001", "vehicle_tracks_002")):
             samples = make_samples(n=16, seed=seed + k, recording=rec, scenario=scenario)

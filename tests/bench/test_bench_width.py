@@ -46,9 +46,10 @@ class Preprocessing(torch.nn.Module):
 
 
 def session(proto_bytes: bytes) -> ort.InferenceSession:
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = options.inter_op_num_threads = 1
-    return ort.InferenceSession(proto_bytes, options, providers=["CPUExecutionProvider"])
+    """A session on 1 thread with the options ``Tagger`` gives its own."""
+    from idenet_infer.tagger import _session
+
+    return _session(proto_bytes, Path("<benchmark graph>"), threads=1)
 
 
 def preprocessing_session(model) -> ort.InferenceSession:
