@@ -210,8 +210,9 @@ def run_type_check(
     """Whether the types are stable and robust (:mod:`idenet_train.type_analysis`): the names given on the
     train, val and test recordings separately (each on the balanced pairs training names them on,
     :func:`idenet_train.train.naming_pairs`) with their margins, and whether they are the checkpoint's;
-    per-frame agreement on test pairs under a mirror image, a rotation and ``noise_m`` of position noise;
-    the train/test type-share gap over every pair (each split subsampled to ``max_pairs``).
+    per-frame agreement on ``max_pairs`` test pairs (a seeded subsample) under a mirror image, a rotation and
+    ``noise_m`` of position noise; the train/test type-share gap over every pair of both splits (the issue's
+    measure: a subsample of 8,000 pairs per split moved the shipped model's gap from 0.023 to 0.035).
 
     ``scenarios`` (default: the checkpoint's training scenarios) picks the recordings; a scenario the model
     never saw (a transfer run's held-out one) checks whether its names carry to a new map."""
@@ -243,9 +244,10 @@ def run_type_check(
         type_names = names["splits"]["train"]["names"]
     shares, by_scenario = {}, {}
     for split in ("train", "test"):
-        wt = type_analysis.window_types(predict(ckpt.model, sub[split]), type_names, ckpt.config.whether_threshold)
+        log(f"type shares on every {split} pair ({len(every[split]):,})")
+        wt = type_analysis.window_types(predict(ckpt.model, every[split]), type_names, ckpt.config.whether_threshold)
         shares[split] = dict(zip(type_names, wt.shares().tolist(), strict=True))
-        by_scenario[split] = type_analysis.shares_by_scenario(wt, sub[split].scenario)
+        by_scenario[split] = type_analysis.shares_by_scenario(wt, every[split].scenario)
     both = [s for s in by_scenario["train"] if s in by_scenario["test"]]
     return {
         "checkpoint": str(checkpoint),
@@ -257,6 +259,7 @@ def run_type_check(
         "robustness": robust,
         "trajectory": trajectory,
         "type_shares": shares,
+        "share_pairs": {split: len(every[split]) for split in ("train", "test")},
         "share_gap": type_analysis.share_gap(shares["train"], shares["test"]),
         "type_shares_by_scenario": by_scenario,
         "share_gap_by_scenario": {
@@ -297,7 +300,9 @@ def type_check_lines(result: dict) -> list[str]:
         f"{split} " + ", ".join(f"{n} {v:.3f}" for n, v in values.items())
         for split, values in result["type_shares"].items()
     )
-    lines.append(f"type shares {shares}; largest gap {gap['gap']:.3f} (<= {gap['limit']:.2f}): {mark[gap['met']]}")
+    pairs = ", ".join(f"{n:,} {split}" for split, n in result["share_pairs"].items())
+    lines.append(f"type shares over every pair ({pairs}): {shares}")
+    lines.append(f"  largest gap {gap['gap']:.3f} (<= {gap['limit']:.2f}): {mark[gap['met']]}")
     per_scenario = ", ".join(f"{short_name(s)} {g['gap']:.3f}" for s, g in result["share_gap_by_scenario"].items())
     lines.append(f"  largest gap within each scenario: {per_scenario}")
     return lines
