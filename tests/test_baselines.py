@@ -445,3 +445,44 @@ def test_seed_spread_tool_tabulates_each_runs_validation_and_test_figures(tmp_pa
         "| True / 0.031 |"
     )  # scenarios in the tables' order, GL before SR
     assert main(["--run", f"s1={tmp_path / 'missing.pt'}:{tmp_path / 'test.json'}"]) == 1
+
+
+def _recording_with_followers(tmp_path, followers_stop: bool) -> Samples:
+    """:func:`scenes.stop_and_pass` plus four cars on car 1's lane that, once it has gone, stop at its spot
+    (or drive through), written as an INTERACTION recording without a map; its samples, as labelled."""
+    scene = scenes.stop_and_pass(wait_s=5.0)
+    knots_v = [6.0, 6.0, 0.0, 0.0, 6.0] if followers_stop else [6.0] * 5
+    for k in range(4):
+        start = 1 + (15 + 10 * k) * scenes.HZ  # after car 1's standstill (which ends at 8.2 s), one by one
+        other = scenes._track(str(3 + k), start, (0.0, scene["y"][0]), np.pi / 2, [0, 1, 3, 5, 7], knots_v, 10.0)
+        scene = {key: np.concatenate([scene[key], other[key]]) for key in scene}
+    path = tmp_path / "recorded_trackfiles" / "DR_USA_Roundabout_FT" / "vehicle_tracks_000.csv.gz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    scenes.write_csv(scene, path)
+    tracks = tracks_from_columns(scene)
+    return label_recording(tracks, [], LabelConfig(), scenario=path.parent.name, recording="vehicle_tracks_000")
+
+
+@pytest.mark.parametrize("followers_stop, rate", [(True, 1.0), (False, 0.0)])
+def test_false_waits_tool_reads_the_spots_stop_rate_from_the_recording(tmp_path, followers_stop, rate):
+    from tools.false_waits import longest_standstills, readings
+
+    samples = _recording_with_followers(tmp_path, followers_stop)
+    pair = samples.subset(np.flatnonzero((samples.track_ids == ["1", "2"]).all(axis=1)))
+    rule = LabelConfig()
+    standstill = longest_standstills(pair, rule.stop_positive_s, rule.stop_speed_mps)
+    agent, first, end = standstill[0]
+    # car 1's 5 s wait, plus the braking and pulling away below the stop speed (0.15 s each side)
+    assert agent == 0 and (end - first) * 0.1 == pytest.approx(5.3)
+    read = readings(pair, standstill, tmp_path, rule)
+    assert read["spot_rate"][0] == rate  # the four followers pass its spot, heading north
+    assert np.isinf(read["line_m"][0])  # no map: no stop line ahead
+    assert read["queued"][0] == 0.0  # nobody stands ahead of it
+
+
+def test_false_waits_tool_refuses_a_missing_cache_in_one_line(tmp_path, capsys):
+    from tools.false_waits import main
+
+    assert main(["--data", str(tmp_path / "nowhere")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1

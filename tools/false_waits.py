@@ -1,0 +1,192 @@
+"""What tells a model's false waits from its stop positives: the map, and not the recording around the pair?
+
+Run from the repository root::
+
+    python tools/false_waits.py --checkpoint models/idenet.pt --data cache/labels --split val
+
+For every pair of the split with a standstill longer than the stop rule's ``stop_positive_s`` (the longest
+of either car): the model's call and the rules' label sort it into false positives, stop-rule positives
+the model calls and negatives it leaves alone. For each group, three readings of the standing car:
+
+- **the map** (what the rule reads and the model does not): the distance along its heading to the map's
+  stop line at the standstill's first step: within the rule's ``stop_reach_m`` (at the line), up to
+  ``stop_reach_m + front_zone_depth_m`` short of it, farther, or no line ahead;
+- **the spot's stop rate** (map-free, from the whole recording): the share of the recording's other
+  vehicles that pass within ``SPOT_M`` of where it stands, heading within ``SPOT_DEG``, and drop below
+  ``STOP_MPS`` there (near 1 where everyone stops, as at a stop sign; lower at a yield line);
+- **queued** (map-free): a third vehicle stands in the ``QUEUE_M`` x 3 m box ahead of it on more than half
+  of its standstill's seconds.
+
+Then the best F1 a veto of the model's calls by the spot's stop rate reaches (cuts 0.05-0.5). If the
+map-free readings separated the groups, a recording-level input could buy precision; the table says
+whether they do. About 1 minute for the validation split on the 2-core VM (the recordings are read from
+the INTERACTION root, ``--root``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from idenet_cli.evaluate_cmd import markdown_head, markdown_row  # noqa: E402
+
+from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
+from idenet_train.data_root import map_path, resolve_root, short_name  # noqa: E402
+from idenet_train.dataset import Samples  # noqa: E402
+from idenet_train.evaluate import detection_metrics  # noqa: E402
+from idenet_train.labels import NEGATIVE, POSITIVE, RULE_STOP, LabelConfig  # noqa: E402
+from idenet_train.model import STEP_S  # noqa: E402
+
+#: The spot: other vehicles passing within this many metres, heading within this many degrees.
+SPOT_M, SPOT_DEG = 2.0, 30.0
+#: A vehicle that drops below this speed (m/s) at the spot stopped there.
+STOP_MPS = 1.0
+#: A spot passed by fewer vehicles than this has no stop rate.
+MIN_PASSING = 4
+#: Depth (m) of the box ahead in which a standing third vehicle makes the car queued.
+QUEUE_M = 10.0
+
+
+def longest_standstills(samples: Samples, longer_s: float, stop_mps: float) -> np.ndarray:
+    """Per pair: (agent, first step, end step) of the longest standstill longer than ``longer_s`` of
+    either car, or -1s where there is none."""
+    found = np.full((len(samples), 3), -1, dtype=np.int64)
+    for i in range(len(samples)):
+        f = samples.pair(i)
+        best = 0
+        for agent in range(2):
+            standing = np.hypot(f[:, agent, 2], f[:, agent, 3]) < stop_mps
+            edge = np.diff(np.r_[0, standing.astype(np.int8), 0])
+            for a, b in zip(np.flatnonzero(edge == 1), np.flatnonzero(edge == -1), strict=True):
+                if (b - a) * STEP_S > longer_s and b - a > best:
+                    best, found[i] = b - a, (agent, a, b)
+    return found
+
+
+def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelConfig) -> dict[str, np.ndarray]:
+    """Per pair with a standstill: the map's distance to the stop line ahead, the spot's stop rate and the
+    queued share (NaN elsewhere)."""
+    from idenet_infer.tracks import load_tracks
+    from idenet_train.maps import distance_to_stop_line, load_map
+
+    n = len(samples)
+    out = {key: np.full(n, np.nan) for key in ("line_m", "spot_rate", "queued")}
+    cos_spot = np.cos(np.radians(SPOT_DEG))
+    for scenario, recording in sorted(set(zip(samples.scenario, samples.recording, strict=True))):
+        tracks = load_tracks(root / "recorded_trackfiles" / scenario / f"{recording}.csv.gz")
+        found = map_path(root, scenario)
+        zones = tuple(load_map(found).stop_zones) if found is not None else ()
+        rows_per_track = tracks.segments[:, 1] - tracks.segments[:, 0]
+        track = np.repeat(np.arange(len(tracks.segments)), rows_per_track)
+        vehicle = np.repeat(tracks.is_vehicle, rows_per_track)
+        ids = np.array(tracks.ids, dtype=str)[track]
+        speed = np.hypot(tracks.vx, tracks.vy)
+        order = np.argsort(tracks.frame_id, kind="stable")
+        frames, first = np.unique(tracks.frame_id[order], return_index=True)
+        bounds = np.r_[first, len(order)]
+        for i in np.flatnonzero((samples.scenario == scenario) & (samples.recording == recording)):
+            agent, a, b = standstills[i]
+            if agent < 0:
+                continue
+            f = samples.pair(i)
+            x, y, c, s = f[a, agent, 0], f[a, agent, 1], f[a, agent, 4], f[a, agent, 5]
+            ahead, _ = distance_to_stop_line(zones, np.array([x]), np.array([y]), np.array([np.arctan2(s, c)]))
+            out["line_m"][i] = ahead[0]
+            pair_ids = samples.track_ids[i]
+            near = vehicle & (np.abs(tracks.x - x) < SPOT_M) & (np.abs(tracks.y - y) < SPOT_M)
+            near &= np.hypot(tracks.x - x, tracks.y - y) < SPOT_M
+            near &= np.cos(tracks.psi_rad - np.arctan2(s, c)) > cos_spot
+            near &= ids != pair_ids[agent]
+            passing, which = np.unique(track[near], return_inverse=True)
+            if len(passing) >= MIN_PASSING:
+                slowest = np.full(len(passing), np.inf)
+                np.minimum.at(slowest, which, speed[near])
+                out["spot_rate"][i] = float((slowest < STOP_MPS).mean())
+            seconds = range(a, b, round(1 / STEP_S))
+            queued = 0
+            for k in seconds:
+                j = np.searchsorted(frames, samples.first_frame[i] + k)
+                rows = order[bounds[j] : bounds[j + 1]] if j < len(frames) else order[:0]
+                rows = rows[vehicle[rows] & ~np.isin(ids[rows], pair_ids) & (speed[rows] < rule.stop_speed_mps)]
+                dx, dy = tracks.x[rows] - f[k, agent, 0], tracks.y[rows] - f[k, agent, 1]
+                lon, lat = dx * c + dy * s, dy * c - dx * s
+                queued += bool(((lon > 0) & (lon < QUEUE_M) & (np.abs(lat) < 1.5)).any())
+            out["queued"][i] = queued / len(seconds)
+    return out
+
+
+def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule: LabelConfig) -> list[list[str]]:
+    """One table row per group: pairs, the map's line bands, the spot's stop rate quartiles, queued share."""
+    rows = []
+    zone_end = rule.stop_reach_m + rule.front_zone_depth_m
+    for name, member in groups.items():
+        line, rate, queued = read["line_m"][member], read["spot_rate"][member], read["queued"][member]
+        bands = [line <= rule.stop_reach_m, (line > rule.stop_reach_m) & (line <= zone_end)]
+        bands += [(line > zone_end) & np.isfinite(line), np.isinf(line)]
+        rated = rate[~np.isnan(rate)]
+        quartiles = " / ".join(f"{q:.2f}" for q in np.percentile(rated, [25, 50, 75])) if len(rated) else "n/a"
+        share = [f"{band.mean():.2f}" if len(line) else "n/a" for band in bands]
+        rows.append([name, str(int(member.sum())), *share, quartiles, f"{(queued > 0.5).mean():.2f}"])
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoint", type=Path, default=REPO / "models" / "idenet.pt")
+    parser.add_argument("--data", type=Path, default=Path("cache/labels"), help="label cache (idenet label)")
+    parser.add_argument("--root", type=Path, default=None, help="INTERACTION root (default: $IDENET_DATA)")
+    parser.add_argument("--split", choices=("train", "val", "test"), default="val")
+    args = parser.parse_args(argv)
+    try:
+        import torch
+
+        from idenet_train.baselines import network
+        from idenet_train.checkpoint import load_checkpoint
+
+        cache = resolve_cache(args.data)
+        root = resolve_root(args.root)
+        samples = load_split(cache, resolve_scenarios(cache, None), args.split)
+        torch.set_num_threads(1)
+        model = load_checkpoint(args.checkpoint).model.eval()
+        with torch.no_grad():
+            decided = network(model, samples)[0].decided
+    except (DataError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    rule = LabelConfig()
+    standstills = longest_standstills(samples, rule.stop_positive_s, rule.stop_speed_mps)
+    read = readings(samples, standstills, root, rule)
+    waits = standstills[:, 0] >= 0
+    stop_positive = (samples.whether == POSITIVE) & ((samples.rules & RULE_STOP) > 0)
+    groups = {
+        "false positives": waits & decided & (samples.whether == NEGATIVE),
+        "stop-rule positives called": waits & decided & stop_positive,
+        "negatives not called": waits & ~decided & (samples.whether == NEGATIVE),
+    }
+    where = f"{args.split}: " + ", ".join(sorted({short_name(s) for s in samples.scenario}))
+    print(f"{where}; {int(waits.sum()):,} of {len(samples):,} pairs with a standstill > {rule.stop_positive_s:g} s")
+    print()
+    bands = [
+        f"line <= {rule.stop_reach_m:g} m",
+        f"{rule.stop_reach_m:g}-{rule.stop_reach_m + rule.front_zone_depth_m:g} m",
+    ]
+    print(markdown_head(["group", "pairs", *bands, "farther", "no line ahead", "spot stop rate (quartiles)", "queued"]))
+    for row in group_rows(groups, read, rule):
+        print(markdown_row(row))
+    base = detection_metrics(samples.whether, decided)["f1"]
+    vetoes = {cut: decided & ~(read["spot_rate"] < cut) for cut in np.arange(0.05, 0.501, 0.05)}
+    scored = {cut: detection_metrics(samples.whether, d)["f1"] for cut, d in vetoes.items()}
+    cut = max(scored, key=lambda k: scored[k])
+    print()
+    print(f"every-pair F1 {base:.4f}; best veto by the spot's stop rate (cut {cut:.2f}): {scored[cut]:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
