@@ -233,9 +233,10 @@ def test_an_argoverse2_scenario_reads_at_10_hz_and_tags_its_vehicles(tagger):
     assert set(tracks.agent_type.tolist()) == {"vehicle", "pedestrian", "static", "riderless_bicycle", "background"}
     assert int(tracks.is_vehicle.sum()) == 32
     results = tagger.tag(tracks)
-    # the TTC rule (no map) calls none of the 339 pairs positive; the shipped model calls two of them
-    # interacting (p 0.53 and 0.52 at its threshold 0.44), where the model before labels v2 called 27
-    assert len(results) == 339 and len(results.interacting) <= 2
+    # the TTC rule (no map) calls none of the 339 pairs positive; the shipped model calls three of them
+    # interacting (p 0.53, 0.52 and 0.48 at its threshold 0.39; the previous one two, at 0.44), where the
+    # model before labels v2 called 27
+    assert len(results) == 339 and len(results.interacting) <= 3
     first = results[0]
     assert first.timestamps_ms[0] == 100 * first.frames[0]
 
