@@ -212,7 +212,7 @@ def run_type_check(
     :func:`idenet_train.train.naming_pairs`) with their margins, and whether they are the checkpoint's;
     per-frame agreement on ``max_pairs`` test pairs (a seeded subsample) under a mirror image, a rotation and
     ``noise_m`` of position noise; the train/test type-share gap over every pair of both splits (the issue's
-    measure: a subsample of 8,000 pairs per split moved the shipped model's gap from 0.023 to 0.035).
+    measure: a subsample of 8,000 pairs per split moved the previous shipped model's gap from 0.023 to 0.035).
 
     ``scenarios`` (default: the checkpoint's training scenarios) picks the recordings; a scenario the model
     never saw (a transfer run's held-out one) checks whether its names carry to a new map."""
@@ -230,6 +230,8 @@ def run_type_check(
     naming = {split: naming_pairs(s, seed) for split, s in every.items()}  # training's limit, 6,000 pairs
     log("naming the types on " + ", ".join(f"{len(s)} balanced {split} pairs" for split, s in naming.items()))
     names = type_analysis.names_by_split(ckpt.model, naming)
+    # drawn for every split in turn, though only test's is used, so that the seeded test subsample stays the
+    # one that the reports written before the shares read every pair used
     sub = {
         split: s.subset(np.sort(rng.choice(len(s), size=max_pairs, replace=False))) if len(s) > max_pairs else s
         for split, s in every.items()
