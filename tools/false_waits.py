@@ -55,17 +55,18 @@ QUEUE_M = 10.0
 
 def longest_standstills(samples: Samples, longer_s: float, stop_mps: float) -> np.ndarray:
     """Per pair: (agent, first step, end step) of the longest standstill longer than ``longer_s`` of
-    either car, or -1s where there is none."""
-    found = np.full((len(samples), 3), -1, dtype=np.int64)
-    for i in range(len(samples)):
-        f = samples.pair(i)
-        best = 0
-        for agent in range(2):
-            standing = np.hypot(f[:, agent, 2], f[:, agent, 3]) < stop_mps
-            edge = np.diff(np.r_[0, standing.astype(np.int8), 0])
-            for a, b in zip(np.flatnonzero(edge == 1), np.flatnonzero(edge == -1), strict=True):
-                if (b - a) * STEP_S > longer_s and b - a > best:
-                    best, found[i] = b - a, (agent, a, b)
+    either car (car 1's on a tie, the earliest of a car's equally long ones; end exclusive), or -1s where
+    there is none."""
+    from idenet_train.baselines import longest_runs
+
+    standing = np.hypot(samples.features[..., 2], samples.features[..., 3]) < stop_mps  # [S, 2]
+    runs = [longest_runs(standing[:, agent], samples.offsets) for agent in range(2)]
+    lengths = np.stack([np.where(start >= 0, end - start + 1, 0) for start, end in runs], axis=1)  # [N, 2]
+    agent = (lengths[:, 1] > lengths[:, 0]).astype(np.int64)
+    pick = np.arange(len(samples))
+    start = np.where(agent == 0, runs[0][0], runs[1][0])
+    found = np.stack([agent, start, start + lengths[pick, agent]], axis=1)
+    found[lengths[pick, agent] * STEP_S <= longer_s] = -1
     return found
 
 
@@ -78,10 +79,13 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
     n = len(samples)
     out = {key: np.full(n, np.nan) for key in ("line_m", "spot_rate", "queued")}
     cos_spot = np.cos(np.radians(SPOT_DEG))
+    zones_of: dict[str, tuple] = {}  # each scenario's map is read once
     for scenario, recording in sorted(set(zip(samples.scenario, samples.recording, strict=True))):
         tracks = load_tracks(root / "recorded_trackfiles" / scenario / f"{recording}.csv.gz")
-        found = map_path(root, scenario)
-        zones = tuple(load_map(found).stop_zones) if found is not None else ()
+        if scenario not in zones_of:
+            found = map_path(root, scenario)
+            zones_of[scenario] = tuple(load_map(found).stop_zones) if found is not None else ()
+        zones = zones_of[scenario]
         rows_per_track = tracks.segments[:, 1] - tracks.segments[:, 0]
         track = np.repeat(np.arange(len(tracks.segments)), rows_per_track)
         vehicle = np.repeat(tracks.is_vehicle, rows_per_track)
