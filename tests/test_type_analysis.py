@@ -313,8 +313,6 @@ def test_type_check_command_prints_names_robustness_and_share_gap(tmp_path):
         str(tmp_path / "cache"),
         "--json",
         str(tmp_path / "r.json"),
-        "--max-pairs",
-        "10",
     ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
@@ -322,15 +320,20 @@ def test_type_check_command_prints_names_robustness_and_share_gap(tmp_path):
     assert "mirror agreement" in result.output and "largest gap" in result.output
     report = json.loads((tmp_path / "r.json").read_text())
     assert set(report["names"]["splits"]) == {"train", "val", "test"}
-    # robustness on the seeded 10-pair subsample of the 16 test pairs (every step is a window step here)
-    assert 0 < report["robustness"]["window_steps"] < int(load_samples_steps(tmp_path / "cache", "test"))
+    assert report["robustness"]["window_steps"] == int(load_samples_steps(tmp_path / "cache", "test"))
     assert 0.0 <= report["share_gap"]["gap"] <= 1.0
-    assert report["share_pairs"] == {"train": 16, "test": 16}  # every pair, not the --max-pairs subsample
+    assert report["share_pairs"] == {"train": 16, "test": 16}
     assert set(report["share_gap_by_scenario"]) == {
         "DR_USA_Roundabout_FT"
     }  # the only scenario: its gap is the pooled one
     assert report["share_gap_by_scenario"]["DR_USA_Roundabout_FT"]["gap"] == pytest.approx(report["share_gap"]["gap"])
     assert "largest gap within each scenario: FT" in result.output
+    # with a smaller --max-pairs, robustness runs on the seeded subsample; the shares still read every pair
+    subsampled = CliRunner().invoke(app, [*args, "--max-pairs", "10"])
+    assert subsampled.exit_code == 0, subsampled.output
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert 0 < report["robustness"]["window_steps"] < int(load_samples_steps(tmp_path / "cache", "test"))
+    assert report["share_pairs"] == {"train": 16, "test": 16}
 
 
 def test_type_check_on_a_chosen_scenario_reads_only_its_recordings_and_compares_the_names(tmp_path):
