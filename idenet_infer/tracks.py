@@ -123,6 +123,11 @@ class Tracks:
         )
 
     @property
+    def track_of_row(self) -> np.ndarray:
+        """Per row: the index of its track in ``segments`` (int64), for per-track values read row by row."""
+        return np.repeat(np.arange(len(self.segments)), self.segments[:, 1] - self.segments[:, 0])
+
+    @property
     def is_vehicle(self) -> np.ndarray:
         """Per track: whether the track is a vehicle (pedestrians and bicycles are not paired)."""
         first = self.segments[:, 0]

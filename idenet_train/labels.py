@@ -132,22 +132,19 @@ def arc_length(tracks: Tracks) -> np.ndarray:
     ds = np.hypot(np.diff(tracks.x, prepend=tracks.x[:1]), np.diff(tracks.y, prepend=tracks.y[:1]))
     ds[tracks.segments[:, 0]] = 0.0
     total = np.cumsum(ds)
-    seg_of_row = np.repeat(np.arange(len(tracks.segments)), tracks.segments[:, 1] - tracks.segments[:, 0])
-    return total - total[tracks.segments[seg_of_row, 0]]
+    return total - total[tracks.segments[tracks.track_of_row, 0]]
 
 
 def _resampled_paths(tracks: Tracks, s_row: np.ndarray, step_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Each track's path resampled every ``step_m`` metres of arc: points [P, 2] and per-track start [K+1]."""
-    begin, end = tracks.segments[:, 0], tracks.segments[:, 1]
-    total = s_row[end - 1]
+    total = s_row[tracks.segments[:, 1] - 1]
     count = np.floor(total / step_m).astype(np.int64) + 1
     start = np.concatenate([[0], np.cumsum(count)])
     track = np.repeat(np.arange(len(count)), count)
     s = (np.arange(start[-1]) - start[:-1][track]) * step_m
     # One global interpolation: shift each track's arc lengths so that tracks do not overlap.
     shift = np.concatenate([[0.0], np.cumsum(total + 1.0)])[:-1]
-    seg_of_row = np.repeat(np.arange(len(count)), end - begin)
-    xp = s_row + shift[seg_of_row]
+    xp = s_row + shift[tracks.track_of_row]
     q = s + shift[track]
     return np.stack([np.interp(q, xp, tracks.x), np.interp(q, xp, tracks.y)], axis=1), start
 
@@ -335,7 +332,7 @@ def stop_events(tracks: Tracks, stop_zones: Sequence[StopZone], config: LabelCon
     """Every maximal run of frames in which a vehicle stands still with a stop line just ahead."""
     if not stop_zones:
         return []
-    vehicle_row = np.repeat(tracks.is_vehicle, tracks.segments[:, 1] - tracks.segments[:, 0])
+    vehicle_row = tracks.is_vehicle[tracks.track_of_row]
     standing = vehicle_row & (np.hypot(tracks.vx, tracks.vy) < config.stop_speed_mps)
     rows = np.flatnonzero(standing)
     ahead, _ = distance_to_stop_line(tuple(stop_zones), tracks.x[rows], tracks.y[rows], tracks.psi_rad[rows])
@@ -343,7 +340,7 @@ def stop_events(tracks: Tracks, stop_zones: Sequence[StopZone], config: LabelCon
     at_line[rows[ahead <= config.stop_reach_m]] = True
     ahead_all = np.full(len(tracks), np.inf)
     ahead_all[rows] = ahead
-    seg_of_row = np.repeat(np.arange(len(tracks.segments)), tracks.segments[:, 1] - tracks.segments[:, 0])
+    seg_of_row = tracks.track_of_row
     edge = np.diff(np.r_[0, at_line.astype(np.int8), 0])
     run_start = np.flatnonzero(edge == 1)
     run_end = np.flatnonzero(edge == -1)  # exclusive
@@ -381,8 +378,8 @@ def stop_rule(tracks: Tracks, pairs: Pairs, stop_zones: Sequence[StopZone], conf
     if not events or n == 0:
         return StopLabels(applies, RuleLabels(whether, start, end))
     index = {(int(a), int(b)): i for i, (a, b) in enumerate(zip(pairs.a, pairs.b, strict=True))}
-    seg_of_row = np.repeat(np.arange(len(tracks.segments)), tracks.segments[:, 1] - tracks.segments[:, 0])
-    vehicle_row = np.repeat(tracks.is_vehicle, tracks.segments[:, 1] - tracks.segments[:, 0])
+    seg_of_row = tracks.track_of_row
+    vehicle_row = tracks.is_vehicle[seg_of_row]
     for ev in events:
         verdict = ev.verdict(tracks.frame_interval_ms, config)
         zone = ev.front_zone(tracks, config)

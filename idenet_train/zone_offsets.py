@@ -28,8 +28,8 @@ BEHIND_M = -3.0
 def event_offsets(tracks: Tracks, event: StopEvent) -> np.ndarray:
     """Offsets (m beyond the stop position, along the waiting car's heading) at which the other vehicles
     cross the heading ray of the car standing in ``event`` while it stands; float [K]."""
-    seg = np.repeat(np.arange(len(tracks.segments)), tracks.segments[:, 1] - tracks.segments[:, 0])
-    vehicle = np.repeat(tracks.is_vehicle, tracks.segments[:, 1] - tracks.segments[:, 0])
+    seg = tracks.track_of_row
+    vehicle = tracks.is_vehicle[seg]
     r = rows_at(tracks, np.int64(event.track), np.int64(event.first_frame))
     u = np.array([np.cos(tracks.psi_rad[r]), np.sin(tracks.psi_rad[r])])
     origin = np.array([tracks.x[r], tracks.y[r]]) + event.ahead_m * u

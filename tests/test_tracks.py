@@ -46,6 +46,7 @@ def test_interleaved_tracks_are_grouped_in_order_of_first_appearance(scene):
     assert tracks.ids == ("2", "1")
     assert tracks.segments.tolist() == [[0, 136], [136, 272]]
     np.testing.assert_array_equal(tracks.frame_id[:136], np.arange(1, 137))
+    assert tracks.track_of_row.tolist() == [0] * 136 + [1] * 136
 
 
 def test_pedestrian_form_without_psi_length_width_reads_with_heading_from_velocity(tmp_path):

@@ -86,9 +86,8 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
             found = map_path(root, scenario)
             zones_of[scenario] = tuple(load_map(found).stop_zones) if found is not None else ()
         zones = zones_of[scenario]
-        rows_per_track = tracks.segments[:, 1] - tracks.segments[:, 0]
-        track = np.repeat(np.arange(len(tracks.segments)), rows_per_track)
-        vehicle = np.repeat(tracks.is_vehicle, rows_per_track)
+        track = tracks.track_of_row
+        vehicle = tracks.is_vehicle[track]
         ids = np.array(tracks.ids, dtype=str)[track]
         speed = np.hypot(tracks.vx, tracks.vy)
         order = np.argsort(tracks.frame_id, kind="stable")
