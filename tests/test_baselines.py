@@ -22,6 +22,7 @@ from idenet_train.baselines import (
     standstill,
     window_input,
 )
+from idenet_train.checkpoint import load_checkpoint
 from idenet_train.dataset import Samples, label_recording, save_samples
 from idenet_train.evaluate import length_bins, longest_run, predicted_windows, reflect
 from idenet_train.labels import NOT_SURE, RULE_NONE, RULE_STOP, LabelConfig
@@ -292,18 +293,29 @@ def test_transfer_tool_trains_on_four_and_scores_the_fifth(cache, tmp_path):
             str(tmp_path / "runs"),
             "--epochs",
             "1",
+            "--finetune-epochs",
+            "1",
             "--recordings",
             "1",
             "--results",
             str(md),
+            "--section",
+            "two-stage",
+            "--title",
+            "Two stages",
         ]
     )
     assert code == 0
+    # the shipped recipe's two stages: the fine-tune starts from the first stage's best checkpoint
+    stage2 = load_checkpoint(tmp_path / "runs" / "MA" / "best.pt")
+    assert stage2.data["init"] == str(tmp_path / "runs" / "MA" / "stage1" / "best.pt")
+    assert stage2.train_config["lr"] == 1e-3 and stage2.train_config["seed"] == 1
     run = json.loads((tmp_path / "runs" / "MA" / "transfer.json").read_text())
     assert run["trained_on"] == ["DR_USA_Roundabout_FT"] and run["heldout"] == "DR_USA_Intersection_MA"
     assert run["standstill_fit"]["scenarios"] == ["DR_USA_Roundabout_FT"]
     assert set(run["methods"]) == {"rules_no_map", "window_input", "standstill", "network"}
-    assert "held out MA, trained on FT" in md.read_text()
+    text = md.read_text()
+    assert "<!-- two-stage:begin -->\n## Two stages\n" in text and "held out MA, trained on FT" in text
     assert main(["--data", str(cache), "--heldout", "XX"]) == 1
 
 
@@ -311,8 +323,10 @@ def test_transfer_tool_reuses_the_kept_heuristic_fit_and_summarises_the_held_out
     from tools.transfer import main
 
     runs, md = tmp_path / "runs", tmp_path / "RESULTS.md"
-    args = ["--data", str(cache), "--out", str(runs), "--epochs", "1", "--recordings", "1", "--results", str(md)]
+    args = ["--data", str(cache), "--out", str(runs), "--epochs", "1", "--finetune-epochs", "0"]
+    args += ["--recordings", "1", "--results", str(md)]
     assert main([*args, "--heldout", "MA"]) == 0
+    assert not (runs / "MA" / "stage1").exists()  # --finetune-epochs 0: the first stage alone, into OUT/X
     kept = runs / "MA" / "standstill.json"
     record = json.loads(kept.read_text())
     assert record["fit"]["scenarios"] == ["DR_USA_Roundabout_FT"]

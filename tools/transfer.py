@@ -5,12 +5,15 @@ Run from the repository root::
     python tools/transfer.py --data cache/labels --heldout GL --heldout MA --out runs/transfer \\
         --results docs/RESULTS.md [--epochs N] [--config small] [--checkpoint GL=runs/xfer-GL/best.pt]
 
-For each held-out scenario X: ``idenet train --scenario <the other four> --out OUT/X`` (in its own process;
-skipped where ``--checkpoint X=PATH`` names an existing run or OUT/X/best.pt exists), the standstill
-heuristic fitted on the training recordings of the other four only, then
-:func:`idenet_train.baselines.baseline_table` on every pair of X's ``--split`` recordings (``test``, or
-``all`` of them: none was trained on). Writes ``OUT/X/transfer.json`` and, with ``--results``, one table per
-held-out scenario into the ``transfer`` section of that markdown file (other sections untouched), and with
+For each held-out scenario X: the shipped model's two-stage recipe on the other four, each stage an
+``idenet train --scenario <the other four>`` in its own process: ``--out OUT/X/stage1``, then ``--init
+OUT/X/stage1/best.pt --epochs 5 --lr 1e-3 --seed 1 --out OUT/X`` (:class:`FineTune`; ``--finetune-epochs 0``
+trains the first stage alone into OUT/X). Training is skipped where ``--checkpoint X=PATH`` names an
+existing run or OUT/X/best.pt exists. Then the standstill heuristic fitted on the training recordings of
+the other four only, and :func:`idenet_train.baselines.baseline_table` on every pair of X's ``--split``
+recordings (``test``, or ``all`` of them: none was trained on). Writes ``OUT/X/transfer.json`` and, with
+``--results``, one table per held-out scenario into the ``--section`` (default ``transfer``) of that
+markdown file (other sections untouched), and with
 more than one held-out scenario a summary: every-pair F1 of each method per held-out scenario, and the
 network's margin over the best map-free baseline. The heuristic's fit (4-10 min of grid search a scenario)
 is kept in ``OUT/X/standstill.json`` and reused while its inputs (cache, training recordings, grid) are the
@@ -27,6 +30,7 @@ import os
 import shlex
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -61,17 +65,53 @@ def subset_cache(cache: Path, out: Path, per_split: int) -> Path:
     return out
 
 
-def train_run(cache: Path, scenarios: list[str], out: Path, config: str, epochs: int | None) -> None:
+@dataclass(frozen=True)
+class FineTune:
+    """The shipped recipe's second stage (models/MODEL_CARD.md): the first stage's best checkpoint trained
+    ``epochs`` more with the learning rate restarted at ``lr`` and another ``seed``; ``epochs`` 0 skips it."""
+
+    epochs: int = 5
+    lr: float = 1e-3
+    seed: int = 1
+
+
+def train_run(
+    cache: Path,
+    scenarios: list[str],
+    out: Path,
+    config: str,
+    epochs: int | None,
+    *,
+    init: Path | None = None,
+    lr: float | None = None,
+    seed: int | None = None,
+) -> None:
     """``idenet train`` on ``scenarios`` in a child process (its own memory, its progress on stderr)."""
     args = ["train", "--data", str(cache), "--config", config, "--out", str(out)]
     args += [a for s in scenarios for a in ("--scenario", s)]
-    if epochs is not None:
-        args += ["--epochs", str(epochs)]
+    for option, value in (("--epochs", epochs), ("--init", init), ("--lr", lr), ("--seed", seed)):
+        if value is not None:
+            args += [option, str(value)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
     print("+ idenet " + " ".join(shlex.quote(a) for a in args), file=sys.stderr, flush=True)
     code = subprocess.call([sys.executable, "-c", "from idenet_cli.main import main; main()", *args], env=env)
     if code != 0:
         raise SystemExit(f"error: idenet train for {out} exited {code}")
+
+
+def train_recipe(
+    cache: Path, sources: list[str], run: Path, config: str, epochs: int | None, finetune: FineTune
+) -> None:
+    """The shipped recipe on ``sources`` into ``run``: the first stage (in ``run/stage1``, kept and reused
+    when a second-stage run was stopped) and the fine-tune of its best checkpoint, or the first stage alone."""
+    if finetune.epochs == 0:
+        train_run(cache, sources, run, config, epochs)
+        return
+    stage1 = run / "stage1"
+    if not (stage1 / "best.pt").is_file():
+        train_run(cache, sources, stage1, config, epochs)
+    init, lr, seed = stage1 / "best.pt", finetune.lr, finetune.seed
+    train_run(cache, sources, run, config, finetune.epochs, init=init, lr=lr, seed=seed)
 
 
 def fit_inputs(cache: Path, sources: list[str]) -> dict:
@@ -139,6 +179,7 @@ def transfer(
     checkpoint: Path | None = None,
     split: str = "test",
     seed: int = 0,
+    finetune: FineTune = FineTune(),
 ) -> dict:
     """One transfer run (module docstring); returns the table with the run's description."""
     import torch
@@ -154,7 +195,7 @@ def transfer(
     if checkpoint is None:
         checkpoint = run / "best.pt"
         if not checkpoint.is_file():
-            train_run(cache, sources, run, config, epochs)
+            train_recipe(cache, sources, run, config, epochs, finetune)
     params, fit = standstill_fit(cache, sources, run)
     samples = load_samples(cache, [target], None if split == "all" else split)
     if len(samples) == 0:
@@ -184,7 +225,18 @@ def main(argv: list[str] | None = None) -> int:
         metavar="X=PATH",
         help="use this run for held-out scenario X instead of training one",
     )
+    recipe = FineTune()
+    parser.add_argument(
+        "--finetune-epochs",
+        type=int,
+        default=recipe.epochs,
+        help=f"second stage's epochs (default {recipe.epochs}, the shipped recipe; 0: the first stage only)",
+    )
+    parser.add_argument("--finetune-lr", type=float, default=recipe.lr, help="second stage's restarted peak rate")
+    parser.add_argument("--finetune-seed", type=int, default=recipe.seed, help="second stage's seed")
     parser.add_argument("--results", type=Path, default=None, help="markdown file to write the tables into")
+    parser.add_argument("--section", default="transfer", help="the --results section (its markers) to write")
+    parser.add_argument("--title", default="Transfer to an unseen scenario", help="the section's heading")
     parser.add_argument("--recordings", type=int, default=None, help="subset cache: K recordings per scenario/split")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
@@ -209,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
                 checkpoint=given.get(t),
                 split=args.split,
                 seed=args.seed,
+                finetune=FineTune(args.finetune_epochs, args.finetune_lr, args.finetune_seed),
             )
             for t in targets
         ]
@@ -226,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n\n".join(parts)
     print(text)
     if args.results is not None:
-        write_results_section(args.results, "transfer", "## Transfer to an unseen scenario\n\n" + text)
+        write_results_section(args.results, args.section, f"## {args.title}\n\n" + text)
     return 0
 
 
