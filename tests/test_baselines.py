@@ -500,3 +500,35 @@ def test_false_waits_tool_refuses_a_missing_cache_in_one_line(tmp_path, capsys):
     assert main(["--data", str(tmp_path / "nowhere")]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_average_weights_tool_writes_the_mean_of_the_weights_and_refuses_what_cannot_be_averaged(tmp_path, capsys):
+    from dataclasses import replace
+
+    import torch
+
+    from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+    from idenet_train.model import PRESETS, IDENet
+    from tools.average_weights import main
+
+    names = ["Yielding", "Noticing", "Caution"]
+    models = [IDENet(PRESETS["small"]) for _ in range(2)]  # two random starts: different weights
+    paths = [tmp_path / f"{i}.pt" for i in range(2)]
+    for model, path in zip(models, paths, strict=True):
+        save_checkpoint(path, Checkpoint(model, names, data={"scenarios": ["FT"]}))
+    assert main([*map(str, paths), "--out", str(tmp_path / "soup" / "best.pt")]) == 0
+    soup = load_checkpoint(tmp_path / "soup" / "best.pt")
+    key = "whether_head.0.weight"
+    want = (models[0].state_dict()[key] + models[1].state_dict()[key]) / 2
+    torch.testing.assert_close(soup.model.state_dict()[key], want, rtol=0, atol=1e-7)
+    assert soup.type_names == names and soup.data["init"] == f"{paths[0]} + {paths[1]}"
+
+    save_checkpoint(tmp_path / "other.pt", Checkpoint(models[1], ["Noticing", "Yielding", "Caution"]))
+    wide = IDENet(replace(PRESETS["small"], hidden=16))
+    save_checkpoint(tmp_path / "wide.pt", Checkpoint(wide, names))
+    capsys.readouterr()
+    for other, message in (("other.pt", "not averaged"), ("wide.pt", "another architecture"), ("no.pt", "no such")):
+        assert main([str(paths[0]), str(tmp_path / other), "--out", str(tmp_path / "x.pt")]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and message in err and err.count("\n") == 1
+    assert not (tmp_path / "x.pt").exists()

@@ -1,0 +1,68 @@
+"""Average the weights of checkpoints fine-tuned from one start (a "model soup"), for selection on validation.
+
+Run from the repository root::
+
+    python tools/average_weights.py runs/v4-ft5/best.pt runs/v4-ft5s1/best.pt --out runs/soup2/best.pt
+    idenet train --data cache/labels --out runs/soup2 --finalize
+
+Runs that share their first stage sit in one basin of the loss, where the mean of their weights can score
+better than either. The average keeps the first checkpoint's configuration, type names and metrics; its
+calibration, when offset and type temperature are stale until ``--finalize`` refits them on validation.
+The checkpoints must have one architecture and name their types in one order (a what head whose types came
+out permuted would be averaged across types).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
+
+
+def average(paths: list[Path]) -> Checkpoint:
+    """The first checkpoint with every floating-point weight replaced by the mean over ``paths``."""
+    checkpoints = [load_checkpoint(p) for p in paths]
+    first = checkpoints[0]
+    states = [c.model.state_dict() for c in checkpoints]
+    for path, c, state in zip(paths, checkpoints, states, strict=True):
+        if state.keys() != states[0].keys() or any(state[k].shape != states[0][k].shape for k in state):
+            raise ValueError(f"{path}: another architecture than {paths[0]}")
+        if c.type_names != first.type_names:
+            raise ValueError(f"{path}: types {c.type_names}, {paths[0]}: {first.type_names}; not averaged")
+    mean = {
+        k: (sum(s[k].double() for s in states) / len(states)).to(v.dtype) if v.is_floating_point() else v
+        for k, v in states[0].items()
+    }
+    first.model.load_state_dict(mean)
+    first.data = {**first.data, "init": " + ".join(map(str, paths))}
+    return first
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("checkpoints", type=Path, nargs="+", help="two or more checkpoints of one architecture")
+    parser.add_argument("--out", type=Path, required=True, help="the averaged checkpoint (e.g. RUN/best.pt)")
+    args = parser.parse_args(argv)
+    try:
+        if len(args.checkpoints) < 2:
+            raise ValueError("give at least two checkpoints to average")
+        for p in args.checkpoints:
+            if not p.is_file():
+                raise ValueError(f"{p}: no such checkpoint")
+        soup = average(args.checkpoints)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(args.out, soup)
+    print(f"{args.out}: the mean of {len(args.checkpoints)} checkpoints; refit with idenet train --finalize")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
