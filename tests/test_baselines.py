@@ -295,6 +295,10 @@ def test_transfer_tool_trains_on_four_and_scores_the_fifth(cache, tmp_path):
             "1",
             "--finetune-epochs",
             "1",
+            "--finetune-lr",
+            "5e-4",
+            "--finetune-seed",
+            "3",
             "--recordings",
             "1",
             "--results",
@@ -307,19 +311,42 @@ def test_transfer_tool_trains_on_four_and_scores_the_fifth(cache, tmp_path):
     )
     assert code == 0
     # the shipped recipe's two stages: the fine-tune starts from the first stage's best checkpoint
+    stage1 = tmp_path / "runs" / "MA" / "stage1" / "best.pt"
     stage2 = load_checkpoint(tmp_path / "runs" / "MA" / "best.pt")
-    assert stage2.data["init"] == str(tmp_path / "runs" / "MA" / "stage1" / "best.pt")
-    assert stage2.train_config["lr"] == 1e-3 and stage2.train_config["seed"] == 1
+    assert stage2.data["init"] == str(stage1)
+    assert stage2.train_config["lr"] == 5e-4 and stage2.train_config["seed"] == 3
     run = json.loads((tmp_path / "runs" / "MA" / "transfer.json").read_text())
+    assert run["recipe"] == {"init": str(stage1), "epochs": 1, "lr": 5e-4, "seed": 3}
     assert run["trained_on"] == ["DR_USA_Roundabout_FT"] and run["heldout"] == "DR_USA_Intersection_MA"
     assert run["standstill_fit"]["scenarios"] == ["DR_USA_Roundabout_FT"]
     assert set(run["methods"]) == {"rules_no_map", "window_input", "standstill", "network"}
     text = md.read_text()
     assert "<!-- two-stage:begin -->\n## Two stages\n" in text and "held out MA, trained on FT" in text
     assert main(["--data", str(cache), "--heldout", "XX"]) == 1
+    assert main(["--data", str(cache), "--heldout", "MA", "--finetune-epochs", "-1"]) == 1
 
 
-def test_transfer_tool_reuses_the_kept_heuristic_fit_and_summarises_the_held_out_scenarios(cache, tmp_path):
+def test_transfer_tool_fine_tunes_again_from_the_kept_first_stage_when_the_second_was_stopped(cache, tmp_path):
+    from idenet_train.checkpoint import save_checkpoint
+    from tools.transfer import main
+
+    runs = tmp_path / "runs"
+    args = ["--data", str(cache), "--heldout", "MA", "--out", str(runs), "--epochs", "1", "--finetune-epochs", "1"]
+    assert main([*args, "--recordings", "1"]) == 0
+    stage1, best = runs / "MA" / "stage1" / "best.pt", runs / "MA" / "best.pt"
+    first = stage1.stat().st_mtime_ns
+    stopped = load_checkpoint(best)
+    stopped.metrics = {"val": stopped.metrics["val"], "epoch": 1}  # as written after an epoch, before finalize
+    save_checkpoint(best, stopped)
+    assert main([*args, "--recordings", "1"]) == 0
+    assert stage1.stat().st_mtime_ns == first  # the finished first stage is kept
+    again = load_checkpoint(best)
+    assert "val_before_offset" in again.metrics and again.data["init"] == str(stage1)
+
+
+def test_transfer_tool_first_stage_alone_reuses_the_kept_heuristic_fit_and_summarises_the_held_out_scenarios(
+    cache, tmp_path
+):
     from tools.transfer import main
 
     runs, md = tmp_path / "runs", tmp_path / "RESULTS.md"

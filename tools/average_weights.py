@@ -7,7 +7,8 @@ Run from the repository root::
 
 Runs that share their first stage sit in one basin of the loss, where the mean of their weights can score
 better than either. The average keeps the first checkpoint's configuration, type names and metrics; its
-calibration, when offset and type temperature are stale until ``--finalize`` refits them on validation.
+calibration, when offset, type temperature and validation metrics are stale until ``--finalize`` refits
+and rescores them on validation (``best_epoch`` and ``train_seconds`` stay the first checkpoint's).
 The checkpoints must have one architecture and name their types in one order (a what head whose types came
 out permuted would be averaged across types).
 """

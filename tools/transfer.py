@@ -9,7 +9,8 @@ For each held-out scenario X: the shipped model's two-stage recipe on the other 
 ``idenet train --scenario <the other four>`` in its own process: ``--out OUT/X/stage1``, then ``--init
 OUT/X/stage1/best.pt --epochs 5 --lr 1e-3 --seed 1 --out OUT/X`` (:class:`FineTune`; ``--finetune-epochs 0``
 trains the first stage alone into OUT/X). Training is skipped where ``--checkpoint X=PATH`` names an
-existing run or OUT/X/best.pt exists. Then the standstill heuristic fitted on the training recordings of
+existing run or OUT/X/best.pt is a finished run's (a stopped run is trained again); ``transfer.json``
+records how the scored checkpoint was trained. Then the standstill heuristic fitted on the training recordings of
 the other four only, and :func:`idenet_train.baselines.baseline_table` on every pair of X's ``--split``
 recordings (``test``, or ``all`` of them: none was trained on). Writes ``OUT/X/transfer.json`` and, with
 ``--results``, one table per held-out scenario into the ``--section`` (default ``transfer``) of that
@@ -108,10 +109,28 @@ def train_recipe(
         train_run(cache, sources, run, config, epochs)
         return
     stage1 = run / "stage1"
-    if not (stage1 / "best.pt").is_file():
+    if not finished(stage1 / "best.pt"):
         train_run(cache, sources, stage1, config, epochs)
     init, lr, seed = stage1 / "best.pt", finetune.lr, finetune.seed
     train_run(cache, sources, run, config, finetune.epochs, init=init, lr=lr, seed=seed)
+
+
+def finished(checkpoint: Path) -> bool:
+    """Whether ``checkpoint`` is a finished run's best: training writes ``best.pt`` at every improving epoch,
+    and only the finalize step after the last one (calibration, threshold, type names) adds
+    ``val_before_offset`` to its metrics. A stopped run is trained again, not fine-tuned from or scored."""
+    from idenet_train.checkpoint import load_checkpoint
+
+    return checkpoint.is_file() and "val_before_offset" in load_checkpoint(checkpoint).metrics
+
+
+def recipe_of(checkpoint: Path) -> dict:
+    """How the scored checkpoint was trained, for ``transfer.json``: its start (``--init``, none for a first
+    stage) and its epochs, peak learning rate and seed."""
+    from idenet_train.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(checkpoint)
+    return {"init": ckpt.data.get("init")} | {k: ckpt.train_config.get(k) for k in ("epochs", "lr", "seed")}
 
 
 def fit_inputs(cache: Path, sources: list[str]) -> dict:
@@ -194,7 +213,7 @@ def transfer(
     run = out / short_name(target)
     if checkpoint is None:
         checkpoint = run / "best.pt"
-        if not checkpoint.is_file():
+        if not finished(checkpoint):
             train_recipe(cache, sources, run, config, epochs, finetune)
     params, fit = standstill_fit(cache, sources, run)
     samples = load_samples(cache, [target], None if split == "all" else split)
@@ -202,7 +221,14 @@ def transfer(
         raise DataError(f"no {split} samples of {target} in {cache}")
     table = baseline_table(samples, checkpoint, params, seed=seed, log=lambda m: print(m, file=sys.stderr))
     table.update(
-        {"standstill_fit": fit, "heldout": target, "trained_on": sources, "checkpoint": str(checkpoint), "split": split}
+        {
+            "standstill_fit": fit,
+            "heldout": target,
+            "trained_on": sources,
+            "checkpoint": str(checkpoint),
+            "recipe": recipe_of(checkpoint),
+            "split": split,
+        }
     )
     run.mkdir(parents=True, exist_ok=True)
     with atomic_write(run / "transfer.json", "w") as fh:
@@ -248,6 +274,8 @@ def main(argv: list[str] | None = None) -> int:
             if not sep or not Path(path).is_file():
                 raise DataError(f"--checkpoint {item!r}: expected X=PATH of an existing checkpoint")
             given[resolve_scenarios(cache, [name])[0]] = Path(path)
+        if args.finetune_epochs < 0:
+            raise ValueError(f"--finetune-epochs {args.finetune_epochs}: give 0 (the first stage alone) or more")
         targets = [resolve_scenarios(cache, [h])[0] for h in args.heldout]
         if args.recordings is not None:
             cache = subset_cache(cache, args.out / "cache", args.recordings)
