@@ -367,6 +367,12 @@ def finalize(
     return best
 
 
+def finalized(ckpt: Checkpoint) -> bool:
+    """Whether :func:`finalize` has run on ``ckpt``: a run writes ``best.pt`` at every improving epoch,
+    before the when offset, calibration and type names are fitted, so a stopped run's best is not one."""
+    return "val_before_offset" in ckpt.metrics
+
+
 #: What a types-only run leaves as it found it: the interaction encoder and the whether and when heads.
 FROZEN_FOR_TYPES = ("interaction.", "whether_head.", "when_head.")
 

@@ -536,19 +536,22 @@ def test_average_weights_tool_writes_the_mean_of_the_weights_and_refuses_what_ca
 
     from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
     from idenet_train.model import PRESETS, IDENet
+    from idenet_train.train import finalized
     from tools.average_weights import main
 
     names = ["Yielding", "Noticing", "Caution"]
     models = [IDENet(PRESETS["small"]) for _ in range(2)]  # two random starts: different weights
     paths = [tmp_path / f"{i}.pt" for i in range(2)]
+    finished = {"val": {"f1": 0.9}, "val_before_offset": {"f1": 0.89}, "best_epoch": 4, "train_seconds": 60.0}
     for model, path in zip(models, paths, strict=True):
-        save_checkpoint(path, Checkpoint(model, names, data={"scenarios": ["FT"]}))
+        save_checkpoint(path, Checkpoint(model, names, data={"scenarios": ["FT"]}, metrics=finished))
     assert main([*map(str, paths), "--out", str(tmp_path / "soup" / "best.pt")]) == 0
     soup = load_checkpoint(tmp_path / "soup" / "best.pt")
     key = "whether_head.0.weight"
     want = (models[0].state_dict()[key] + models[1].state_dict()[key]) / 2
     torch.testing.assert_close(soup.model.state_dict()[key], want, rtol=0, atol=1e-7)
     assert soup.type_names == names and soup.data["init"] == f"{paths[0]} + {paths[1]}"
+    assert soup.metrics == {"val": {"f1": 0.9}} and not finalized(soup)  # stale until idenet train --finalize
 
     save_checkpoint(tmp_path / "other.pt", Checkpoint(models[1], ["Noticing", "Yielding", "Caution"]))
     wide = IDENet(replace(PRESETS["small"], hidden=16))

@@ -6,9 +6,9 @@ Run from the repository root::
     idenet train --data cache/labels --out runs/soup2 --finalize
 
 Runs that share their first stage sit in one basin of the loss, where the mean of their weights can score
-better than either. The average keeps the first checkpoint's configuration, type names and metrics; its
-calibration, when offset, type temperature and validation metrics are stale until ``--finalize`` refits
-and rescores them on validation (``best_epoch`` and ``train_seconds`` stay the first checkpoint's).
+better than either. The average keeps the first checkpoint's configuration, type names and validation
+metrics; its calibration, when offset, type temperature and those metrics are stale until ``--finalize``
+refits and rescores them on validation, so what marks a finished run (and its epoch and time) is dropped.
 The checkpoints must have one architecture and name their types in one order (a what head whose types came
 out permuted would be averaged across types).
 """
@@ -41,6 +41,8 @@ def average(paths: list[Path]) -> Checkpoint:
     }
     first.model.load_state_dict(mean)
     first.data = {**first.data, "init": " + ".join(map(str, paths))}
+    stale = ("val_before_offset", "best_epoch", "train_seconds")  # a finished run's marks (train.finalized)
+    first.metrics = {k: v for k, v in first.metrics.items() if k not in stale}
     return first
 
 

@@ -116,12 +116,12 @@ def train_recipe(
 
 
 def finished(checkpoint: Path) -> bool:
-    """Whether ``checkpoint`` is a finished run's best: training writes ``best.pt`` at every improving epoch,
-    and only the finalize step after the last one (calibration, threshold, type names) adds
-    ``val_before_offset`` to its metrics. A stopped run is trained again, not fine-tuned from or scored."""
+    """Whether ``checkpoint`` is a finished run's best (:func:`idenet_train.train.finalized`). A stopped run
+    is trained again, not fine-tuned from or scored."""
     from idenet_train.checkpoint import load_checkpoint
+    from idenet_train.train import finalized
 
-    return checkpoint.is_file() and "val_before_offset" in load_checkpoint(checkpoint).metrics
+    return checkpoint.is_file() and finalized(load_checkpoint(checkpoint))
 
 
 def recipe_of(checkpoint: Path) -> dict:
