@@ -6,7 +6,7 @@ when none); a pair decided not interacting has no window, as ``idenet-tag`` repo
 - ``rules_no_map``: the labelling rules without a map, i.e. the TTC rule alone (``Samples.ttc_whether == 1``
   decides, its window ``ttc_start..ttc_end``);
 - ``window_input``: the network's own TTC window input, thresholded: interacting when the graph's TTC
-  interval (:func:`idenet_train.model.path_features`, index 10, times ``path_horizon_s``) drops below the
+  interval (:func:`idenet_train.features.path_features`, index 10, times ``path_horizon_s``) drops below the
   rule's ``ttc_positive_s`` (3 s) at some step; window = the longest run of its in-window input (index 11);
 - ``standstill``: a map-free stand-in for the stop rule, then ``window_input``: a car standing (speed below
   ``stop_speed_mps``) longer than ``standing_s`` while the other car's centre is inside a box ahead of it
@@ -45,8 +45,9 @@ from idenet_train.evaluate import (
     type_metrics,
     whether_when_metrics,
 )
+from idenet_train.features import RULE, STEP_S, path_features
 from idenet_train.labels import NOT_SURE, POSITIVE
-from idenet_train.model import PRESETS, RULE, STEP_S, ModelConfig, path_features
+from idenet_train.model import PRESETS, ModelConfig
 
 #: Index of the TTC interval and of the in-window flag among :func:`path_features`' 12 features.
 INTERVAL_INDEX, WINDOW_INDEX = 10, 11

@@ -20,7 +20,7 @@ Definitions:
   (speed below ``WAIT_MPS``) or brakes (below ``BRAKE_MPS2``) while the fast car drives (above
   ``PROCEED_MPS``) without braking;
 - time to the conflict point: each car's remaining arc length to its point of the paths' first meeting
-  over its speed (:func:`idenet_train.model.path_features`, the TTC rule's geometry), for steps at which
+  over its speed (:func:`idenet_train.features.path_features`, the TTC rule's geometry), for steps at which
   both cars still have that point ahead and reach it within the model's ``path_horizon_s``.
 """
 
@@ -125,7 +125,7 @@ def time_to_point(samples, pairs: Sequence[int], cfg) -> np.ndarray:
     passed it, the paths never meet, or it lies beyond ``cfg.path_horizon_s`` (pairs not in ``pairs``: NaN)."""
     import torch
 
-    from idenet_train.model import path_features
+    from idenet_train.features import path_features
 
     out = np.full((int(samples.offsets[-1]), 2), np.nan)
     cfg = replace(cfg, window_features=False)

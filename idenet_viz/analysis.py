@@ -116,7 +116,7 @@ def collect_steps(
 
 def what_features(out: dict):
     """The per-step features the what head reads: with ``types_from_kinematics`` the kinematic signature
-    (:func:`idenet_train.model.kinematic_signature`), with ``types_from_motion`` the causal motion encoder
+    (:func:`idenet_train.features.kinematic_signature`), with ``types_from_motion`` the causal motion encoder
     pooled over the agents (mean and max), else the interaction encoder's pair features."""
     import torch
 

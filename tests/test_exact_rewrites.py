@@ -21,8 +21,9 @@ torch = pytest.importorskip("torch", reason="the model needs torch (pip install 
 
 import torch.nn.functional as F  # noqa: E402
 
-import idenet_train.model as model_module  # noqa: E402
-from idenet_train.model import Attention, ModelConfig, path_features  # noqa: E402
+import idenet_train.features as features_module  # noqa: E402
+from idenet_train.features import path_features  # noqa: E402
+from idenet_train.model import Attention, ModelConfig  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 EXCLUDED = 1e6
@@ -64,7 +65,7 @@ def test_pair_reductions_in_blocks_equal_the_flattened_minimum_bit_for_bit():
     assert found.tolist() == [True, True, False]
     assert (cost == least.unsqueeze(1)).sum(dim=1)[:2].min() > 1  # ties, which must resolve the same way
     for rows in (1, 7, T, 10 * T):  # blocks of 1 step, of 7 (a ragged last block), one block, more than needed
-        gap2, best, index = model_module._pair_reductions(x, y, invalid, arc, radius2, rows * B * T)
+        gap2, best, index = features_module._pair_reductions(x, y, invalid, arc, radius2, rows * B * T)
         valid = mask.unsqueeze(-1).expand(B, T, 2)
         assert torch.equal(gap2[valid], torch.stack([d2.amin(dim=2), d2.amin(dim=1)], dim=-1)[valid])
         assert (gap2[~valid] >= EXCLUDED).all()
@@ -77,7 +78,7 @@ def test_next_meeting_arc_is_the_least_arc_length_of_a_meeting_step_at_or_after_
     arc = torch.rand(4, 30, 2, generator=g).cumsum(dim=1)
     meets = torch.rand(4, 30, 2, generator=g) < 0.2
     meets[3] = False  # a pair whose paths never meet
-    got = model_module._next_meeting_arc(arc, meets)
+    got = features_module._next_meeting_arc(arc, meets)
     later = torch.arange(30).view(1, 30) >= torch.arange(30).view(30, 1)  # [t, u]: u at or after t
     for b in range(4):
         for a in range(2):
@@ -92,7 +93,7 @@ def test_path_features_do_not_depend_on_the_block_size(monkeypatch: pytest.Monke
     pos, mask = _standing_and_driving()
     vel = torch.ones_like(pos)
     whole = path_features(pos, vel, mask, cfg)
-    monkeypatch.setattr(model_module, "_PAIR_BLOCK_ELEMENTS", 3 * 3 * 40)  # blocks of 3 steps
+    monkeypatch.setattr(features_module, "_PAIR_BLOCK_ELEMENTS", 3 * 3 * 40)  # blocks of 3 steps
     assert torch.equal(path_features(pos, vel, mask, cfg), whole)
 
 
@@ -140,10 +141,10 @@ def test_exported_graph_runs_pairs_of_several_blocks_as_torch_does_in_one(
     model = IDENet(cfg).eval()
     tagger = Tagger(write_atomic(to_onnx(Checkpoint(model, ["a", "b", "c"])), tmp_path / "m.onnx"))
     T = 1600  # 2 x 1600 x 1600 elements: two blocks in the graph
-    assert model_module._PAIR_BLOCK_ELEMENTS < 2 * T * T <= 2 * model_module._PAIR_BLOCK_ELEMENTS
+    assert features_module._PAIR_BLOCK_ELEMENTS < 2 * T * T <= 2 * features_module._PAIR_BLOCK_ELEMENTS
     raw, mask = random_batch(np.random.default_rng(2), 2, T)
     got = tagger.run(raw, mask)
-    monkeypatch.setattr(model_module, "_PAIR_BLOCK_ELEMENTS", 2 * T * T)  # torch: one block
+    monkeypatch.setattr(features_module, "_PAIR_BLOCK_ELEMENTS", 2 * T * T)  # torch: one block
     with torch.no_grad():
         expected = [t.numpy() for t in TagGraph(model)(torch.from_numpy(raw), torch.from_numpy(mask))]
     np.testing.assert_allclose(got[0], expected[0], atol=1e-5)

@@ -5,18 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
+from idenet_train.features import kinematic_signature, path_features, preprocess
 from idenet_train.labels import LabelConfig
-from idenet_train.model import (
-    PRESETS,
-    VARIANTS,
-    IDENet,
-    ModelConfig,
-    extra_inputs,
-    kinematic_signature,
-    path_features,
-    piecewise_linear,
-    preprocess,
-)
+from idenet_train.model import PRESETS, VARIANTS, IDENet, ModelConfig, extra_inputs, piecewise_linear
 
 torch.manual_seed(0)
 

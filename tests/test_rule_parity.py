@@ -1,7 +1,7 @@
 """STYLE P2: the TTC rule exists twice, pinned to itself here.
 
 * ``idenet_train/labels.py`` (numpy): the label, on each car's recorded path resampled every 0.5 m;
-* ``idenet_train/model.py`` ``path_features(..., window_features)`` (torch, inside the ONNX graph): the
+* ``idenet_train/features.py`` ``path_features(..., window_features)`` (torch, inside the ONNX graph): the
   model's window input, on the pair's raw 10 Hz positions.
 
 On the ``tests/scenes.py`` crossings (gaps 0.5, 1, 2, 2.9 s) and the labels-v2 scenes (no-start window,
@@ -36,7 +36,8 @@ from idenet_train.explain import explain_pair
 from idenet_train.labels import NEGATIVE, POSITIVE, LabelConfig
 
 torch = pytest.importorskip("torch", reason="the graph's window input is torch (pip install 'idenet[train]')")
-from idenet_train.model import ModelConfig, path_features  # noqa: E402
+from idenet_train.features import path_features  # noqa: E402
+from idenet_train.model import ModelConfig  # noqa: E402
 
 CONFIG = ModelConfig(path_features=True, window_features=True, conflict_radius_m=None)
 FRAME_S = 0.1

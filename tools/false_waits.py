@@ -40,8 +40,8 @@ from idenet_train.cache import DataError, load_split, resolve_cache, resolve_sce
 from idenet_train.data_root import map_path, resolve_root, short_name  # noqa: E402
 from idenet_train.dataset import Samples  # noqa: E402
 from idenet_train.evaluate import detection_metrics  # noqa: E402
+from idenet_train.features import STEP_S  # noqa: E402
 from idenet_train.labels import NEGATIVE, POSITIVE, RULE_STOP, LabelConfig  # noqa: E402
-from idenet_train.model import STEP_S  # noqa: E402
 
 #: The spot: other vehicles passing within this many metres, heading within this many degrees.
 SPOT_M, SPOT_DEG = 2.0, 30.0

@@ -6,7 +6,7 @@ Run from the repository root::
         --checkpoint GL=runs/xfer3-GL/best.pt --checkpoint all=models/idenet.pt
 
 A pair is a *wait* when the model's stop input flags it: one car stands longer than the stop rule's
-``stop_positive_s`` while the other enters the box ahead of it (``model.stop_features``, the last of its
+``stop_positive_s`` while the other enters the box ahead of it (``features.stop_features``, the last of its
 five; the map's stop line replaced by the box). For every scenario and split: the labelled waits and the
 share of them the rules call positive: where the map's stop lines lie decides that share, which is the
 precision of calling every wait, and a model that learns it from some scenarios carries it to the
@@ -41,7 +41,8 @@ def waits(samples: Samples, batch_size: int = 128) -> np.ndarray:
     import torch
 
     from idenet_train.batching import lengths_of, make_batch, sequential_batches
-    from idenet_train.model import ModelConfig, stop_features
+    from idenet_train.features import stop_features
+    from idenet_train.model import ModelConfig
 
     horizon = ModelConfig().path_horizon_s
     flagged = np.zeros(len(samples), dtype=bool)

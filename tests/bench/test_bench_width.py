@@ -3,7 +3,7 @@ size, and against its preprocessing alone (the rule inputs every width computes)
 
 Issue 14's 0.40x needs the network far cheaper than it is; this measures whether a narrower encoder gets
 there. The narrower graphs have random weights (their cost does not depend on the values); the
-preprocessing-only graph is ``model.preprocess`` (plus the what head's kinematic signature) exported as it
+preprocessing-only graph is ``features.preprocess`` (plus the what head's kinematic signature) exported as it
 runs inside the shipped graph. All run the batches ``Tagger`` builds for FT vehicle_tracks_000 on 1 thread,
 CPU seconds per pass, alternating round by round. Run (figures in docs/BENCHMARKS.md)::
 
@@ -39,7 +39,7 @@ class Preprocessing(torch.nn.Module):
         self.model = model
 
     def forward(self, raw, mask):
-        from idenet_train.model import kinematic_signature, preprocess
+        from idenet_train.features import kinematic_signature, preprocess
 
         x = preprocess(raw, mask.bool(), self.model.cfg)
         return x, kinematic_signature(raw[..., 0:2], raw[..., 2:4], mask.bool())
