@@ -393,13 +393,15 @@ def fit_isotonic(samples, p_whether: np.ndarray, bin_pairs: int = ISOTONIC_BIN_P
     return knots[keep].tolist(), values[keep].tolist()
 
 
-def fit_whether_calibration(samples, whether_logit: np.ndarray) -> dict:
+def fit_whether_calibration(samples, whether_logit: np.ndarray, isotonic_bins: int = ISOTONIC_BIN_PAIRS) -> dict:
     """The calibration of p_whether that finalize fits on every validation pair, as ``ModelConfig`` fields:
     Platt scaling of the logit (:func:`fit_calibration`), then the isotonic map of Platt's probability
-    (:func:`fit_isotonic`)."""
+    (:func:`fit_isotonic` on bins of ``isotonic_bins`` pairs; 0: Platt alone, for comparisons)."""
     scale, bias = fit_calibration(samples, whether_logit)
     fields = {"whether_scale": scale, "whether_bias": bias, "whether_knots": [], "whether_values": []}
-    knots, values = fit_isotonic(samples, calibrated_whether(whether_logit, fields))
+    if isotonic_bins == 0:
+        return fields
+    knots, values = fit_isotonic(samples, calibrated_whether(whether_logit, fields), isotonic_bins)
     return fields | {"whether_knots": knots, "whether_values": values}
 
 

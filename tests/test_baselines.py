@@ -399,12 +399,30 @@ def test_calibration_folds_tool_calibrates_each_recording_by_a_fit_without_it():
     a, b = part(20000, 2.0), part(20000, 0.7)
     both = (np.r_[a[0], b[0]], np.r_[a[1], b[1]])
     recording = np.repeat(["a", "b"], 20000)
-    crossed = cross_fitted(both, recording, None)
+    crossed = cross_fitted(both, recording, None, 200)
     np.testing.assert_allclose(crossed[20000:], fit([a])(b[0]))
     assert score(crossed, both[1], 100)["largest_gap"] > 0.1
     assert score(fit([both])(both[0]), both[1], 100)["largest_gap"] < 0.05
     assert score(np.full(10, 0.5), np.ones(10, np.int64), 100)["largest_gap"] is None  # no bin large enough
     assert main(["--data", "nowhere"]) == 1
+    assert main(["--isotonic-bins", "-1"]) == 1
+
+
+def test_whether_calibration_with_no_isotonic_bins_is_platt_scaling_alone():
+    from types import SimpleNamespace
+
+    from idenet_train.evaluate import calibrated_whether, fit_whether_calibration
+    from tools.calibration_folds import fit
+
+    rng = np.random.default_rng(1)
+    logit = rng.normal(0, 2, 20000)
+    labels = SimpleNamespace(whether=(rng.uniform(0, 1, 20000) < 1 / (1 + np.exp(-(0.5 * logit + 1)))).astype(int))
+    platt = fit_whether_calibration(labels, logit, isotonic_bins=0)
+    assert platt["whether_knots"] == [] and platt["whether_values"] == []
+    assert platt["whether_scale"] == pytest.approx(0.5, abs=0.05) and platt["whether_bias"] == pytest.approx(1, abs=0.1)
+    coarse, fine = (fit_whether_calibration(labels, logit, bins) for bins in (2000, 200))
+    assert len(coarse["whether_knots"]) == 12 and len(fine["whether_knots"]) == 102  # 10 and 100 bins, ends 0 and 1
+    np.testing.assert_allclose(fit([(logit, labels.whether)], 0)(logit), calibrated_whether(logit, platt))
 
 
 def test_transfer_summary_leaves_out_an_f1_that_does_not_exist():

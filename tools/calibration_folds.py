@@ -3,7 +3,7 @@ calibrated without it.
 
 Run from the repository root::
 
-    python tools/calibration_folds.py --checkpoint models/idenet.pt --data cache/labels
+    python tools/calibration_folds.py --checkpoint models/idenet.pt --data cache/labels [--isotonic-bins N]
 
 The model's whether logit on every validation pair and on every third training recording. For each
 validation recording, the finalize step's calibration (Platt scaling, then the isotonic map:
@@ -12,8 +12,11 @@ recordings, on those plus the training third, or on the training third alone; it
 calibrated by that fit. Pooled over all validation pairs, each calibrated by a map that never saw its
 recording, and beside the in-sample fit on all of them (what finalize does): ECE, the largest gap between
 a bin's mean probability and its positive rate, and every bin more than 0.05 off, over bins of at least
-``--min-bin`` pairs (a smaller bin's rate is not known to 0.05). Test recordings are never read. About
-1.2 minutes on the 2-core VM.
+``--min-bin`` pairs (a smaller bin's rate is not known to 0.05). ``--isotonic-bins N`` fits the isotonic
+map on bins of N pairs instead of finalize's :data:`~idenet_train.evaluate.ISOTONIC_BIN_PAIRS` (a coarser,
+smoother map), 0 Platt scaling alone: does another shape of calibration hold better across recordings?
+``--no-train`` leaves out the training third (the two rows that read it). Test recordings are never read.
+About 1.2 minutes on the 2-core VM (0.5 without the training third).
 """
 
 from __future__ import annotations
@@ -29,7 +32,12 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
-from idenet_train.evaluate import calibrated_whether, calibration_error, fit_whether_calibration  # noqa: E402
+from idenet_train.evaluate import (  # noqa: E402
+    ISOTONIC_BIN_PAIRS,
+    calibrated_whether,
+    calibration_error,
+    fit_whether_calibration,
+)
 
 Part = tuple[np.ndarray, np.ndarray]  # (whether logit, label) per pair
 
@@ -46,13 +54,14 @@ def logits(checkpoint: Path, samples) -> np.ndarray:
         return predict(model, samples).whether_logit.astype(np.float64)
 
 
-def fit(parts: list[Part]) -> Callable[[np.ndarray], np.ndarray]:
-    """The finalize step's calibration fitted on ``parts``: logit -> calibrated probability."""
+def fit(parts: list[Part], isotonic_bins: int = ISOTONIC_BIN_PAIRS) -> Callable[[np.ndarray], np.ndarray]:
+    """The finalize step's calibration (Platt, then the isotonic map on bins of ``isotonic_bins`` pairs; 0:
+    Platt alone) fitted on ``parts``: logit -> calibrated probability."""
     from types import SimpleNamespace
 
     logit = np.concatenate([p[0] for p in parts])
     labels = SimpleNamespace(whether=np.concatenate([p[1] for p in parts]))
-    fields = fit_whether_calibration(labels, logit)
+    fields = fit_whether_calibration(labels, logit, isotonic_bins)
     return lambda x: calibrated_whether(x, fields)
 
 
@@ -63,13 +72,13 @@ def score(p: np.ndarray, labels: np.ndarray, min_bin: int) -> dict:
     return {"ece": calibration_error(labels, p)["ece"], "largest_gap": max(gaps) if gaps else None, "bins_off": off}
 
 
-def cross_fitted(val: Part, recording: np.ndarray, extra: list[Part] | None) -> np.ndarray:
+def cross_fitted(val: Part, recording: np.ndarray, extra: list[Part] | None, isotonic_bins: int) -> np.ndarray:
     """Every validation pair calibrated by a fit without its recording (on the others, plus ``extra``;
     ``extra`` alone when there are no others to use: ``None`` for the others only)."""
     p = np.empty(len(val[0]))
     for name in np.unique(recording):
         out = recording == name
-        p[out] = fit([(val[0][~out], val[1][~out]), *(extra or [])])(val[0][out])
+        p[out] = fit([(val[0][~out], val[1][~out]), *(extra or [])], isotonic_bins)(val[0][out])
     return p
 
 
@@ -78,7 +87,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", type=Path, default=Path("models/idenet.pt"))
     parser.add_argument("--data", type=Path, default=Path("cache/labels"), help="label cache (idenet label)")
     parser.add_argument("--min-bin", type=int, default=100, help="pairs a bin needs to count in largest_gap")
+    parser.add_argument(
+        "--isotonic-bins", type=int, default=ISOTONIC_BIN_PAIRS, help="pairs per isotonic bin; 0: Platt alone"
+    )
+    parser.add_argument("--no-train", action="store_true", help="leave out the rows that read the training third")
     args = parser.parse_args(argv)
+    if args.isotonic_bins < 0:
+        print(f"error: --isotonic-bins {args.isotonic_bins}: give 0 (Platt alone) or more pairs", file=sys.stderr)
+        return 1
     try:
         cache = resolve_cache(args.data)
         names = resolve_scenarios(cache, None)
@@ -92,19 +108,18 @@ def main(argv: list[str] | None = None) -> int:
     recording = np.char.add(np.char.add(val.scenario.astype(str), "/"), val.recording.astype(str))
     third = set(sorted(set(zip(train.scenario, train.recording, strict=True)))[::3])
     train = train.subset(np.flatnonzero([r in third for r in zip(train.scenario, train.recording, strict=True)]))
-    print(
-        f"logits: {len(val)} validation pairs of {len(set(recording))} recordings, {len(train)} "
-        f"training pairs of {len(third)} recordings",
-        file=sys.stderr,
-        flush=True,
-    )
-    val_part, train_part = (logits(args.checkpoint, val), val.whether), (logits(args.checkpoint, train), train.whether)
+    reads = "" if args.no_train else f", {len(train)} training pairs of {len(third)} recordings"
+    print(f"logits: {len(val)} validation pairs of {len(set(recording))} recordings{reads}", file=sys.stderr)
+    bins = args.isotonic_bins
+    val_part = (logits(args.checkpoint, val), val.whether)
     rows = {
-        "all validation recordings (in-sample)": fit([val_part])(val_part[0]),
-        "the other validation recordings": cross_fitted(val_part, recording, None),
-        "the other validation recordings + training third": cross_fitted(val_part, recording, [train_part]),
-        "training third": fit([train_part])(val_part[0]),
+        "all validation recordings (in-sample)": fit([val_part], bins)(val_part[0]),
+        "the other validation recordings": cross_fitted(val_part, recording, None, bins),
     }
+    if not args.no_train:
+        train_part = (logits(args.checkpoint, train), train.whether)
+        rows["the other validation recordings + training third"] = cross_fitted(val_part, recording, [train_part], bins)
+        rows["training third"] = fit([train_part], bins)(val_part[0])
     gap = f"largest gap (bins >= {args.min_bin} pairs)"
     print(f"| each validation recording calibrated on | ECE | {gap} | bins > 0.05 off (p, rate, pairs) |")
     print("|---|---|---|---|")
