@@ -21,7 +21,7 @@ from pathlib import Path
 import ray
 from ray.util import ActorPool
 
-from idenet_infer.dataset_tagging import Outcome, Recording, tag_recording
+from idenet_infer.recordings import Outcome, Recording, tag_recording
 from idenet_infer.tagger import Tagger
 
 

@@ -81,14 +81,6 @@ def recordings(root: Path, scenario: str) -> list[Path]:
     return sorted(files, key=lambda p: int(_RECORDING.match(p.name).group(1)))  # type: ignore[union-attr]
 
 
-def recording_name(path: str | os.PathLike) -> str:
-    """``.../vehicle_tracks_007.csv.gz`` -> ``vehicle_tracks_007``."""
-    name = Path(path).name
-    for suffix in (".gz", ".csv"):
-        name = name.removesuffix(suffix)
-    return name
-
-
 def map_path(root: Path, scenario: str) -> Path | None:
     """The scenario's Lanelet2 map, or None when the root has none (the stop rule is then skipped)."""
     path = root / "maps" / f"{scenario}.osm"

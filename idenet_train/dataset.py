@@ -23,8 +23,8 @@ import numpy as np
 
 from idenet_infer.files import atomic_write
 from idenet_infer.pairs import FEATURES, agent_features
+from idenet_infer.recordings import recording_name
 from idenet_infer.tracks import Tracks
-from idenet_train.data_root import recording_name
 from idenet_train.labels import NEGATIVE, POSITIVE, LabelConfig, label_pairs
 from idenet_train.maps import StopZone
 from idenet_train.splits import split_of

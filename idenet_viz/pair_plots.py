@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from idenet_infer.pairs import rows_at
+from idenet_infer.recordings import recording_name as recording_file_name
 from idenet_infer.results import PairResult, TagResults
 from idenet_infer.tracks import Tracks
 from idenet_viz.map_layer import draw_map, find_map
@@ -90,9 +91,9 @@ def step_colours(result: PairResult) -> list[str]:
 
 
 def recording_name(source: str) -> str:
-    """``scenario/vehicle_tracks_000`` from a track file path (the file's stem alone elsewhere)."""
+    """``scenario/vehicle_tracks_000`` from a track file path (the recording name alone without a folder)."""
     path = Path(source)
-    stem = path.name.removesuffix(".gz").removesuffix(".csv")
+    stem = recording_file_name(path)
     return f"{path.parent.name}/{stem}" if path.parent.name else stem
 
 

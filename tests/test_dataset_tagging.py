@@ -11,13 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from idenet_infer.dataset_tagging import (
-    DATASET_COLUMNS,
-    DatasetError,
-    discover_recordings,
-    read_events,
-    tag_dataset,
-)
+from idenet_infer.dataset_tagging import DATASET_COLUMNS, DatasetError, read_events, tag_dataset
+from idenet_infer.recordings import discover_recordings
 from tests import scenes
 from tests.dataset_helpers import LAYOUT, by_pair, tagged_alone, untrained_model, write_dataset
 
