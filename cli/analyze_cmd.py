@@ -12,11 +12,12 @@ from typing import Annotated
 import typer
 
 from ._exit import fail, user_errors
+from ._options import DEFAULT_CACHE, CacheOption
 
 
 def analyze(
     checkpoint: Annotated[Path, typer.Argument(help="IDE-Net checkpoint (.pt).")],
-    data: Annotated[Path, typer.Option("--data", help="Label cache written by `idenet label`.")] = Path("cache/labels"),
+    data: CacheOption = DEFAULT_CACHE,
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the PNG figures.")] = Path("docs/figures"),
     run: Annotated[
         Path | None,
@@ -68,7 +69,7 @@ def analyze(
 
 def type_check(
     checkpoint: Annotated[Path, typer.Argument(help="IDE-Net checkpoint (.pt).")],
-    data: Annotated[Path, typer.Option("--data", help="Label cache written by `idenet label`.")] = Path("cache/labels"),
+    data: CacheOption = DEFAULT_CACHE,
     max_pairs: Annotated[
         int, typer.Option("--max-pairs", min=10, help="Pairs per split for robustness and shares (seeded subsample).")
     ] = 3000,

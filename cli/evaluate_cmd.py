@@ -18,8 +18,8 @@ from typing import Annotated
 import typer
 
 from ._exit import fail, user_errors
+from ._options import DEFAULT_CACHE, CacheOption
 
-DEFAULT_CACHE = Path("cache/labels")
 #: Table rows, in order, with the names reports give them.
 METHOD_NAMES = {
     "rules_no_map": "rules without a map (TTC rule)",
@@ -33,7 +33,7 @@ def evaluate(
     checkpoint: Annotated[Path | None, typer.Argument(help="IDE-Net checkpoint (.pt); optional with --baselines.")] = (
         None
     ),
-    data: Annotated[Path, typer.Option("--data", help="Label cache written by `idenet label`.")] = DEFAULT_CACHE,
+    data: CacheOption = DEFAULT_CACHE,
     scenario: Annotated[
         list[str] | None,
         typer.Option("--scenario", "-s", help="Scenario(s), full or short name; default all cached."),

@@ -10,14 +10,14 @@ from typing import Annotated
 import typer
 
 from ._exit import user_errors
+from ._options import DEFAULT_CACHE, CacheOption
 
-DEFAULT_CACHE = Path("cache/labels")
 DEFAULT_OUT = Path("docs/RESULTS.md")
 DEFAULT_WORK = Path("runs/experiments")
 
 
 def experiments(
-    data: Annotated[Path, typer.Option("--data", help="Label cache written by `idenet label`.")] = DEFAULT_CACHE,
+    data: CacheOption = DEFAULT_CACHE,
     out: Annotated[Path, typer.Option("--out", "-o", help="Markdown report (raw numbers beside it as .json).")] = (
         DEFAULT_OUT
     ),

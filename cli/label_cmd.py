@@ -2,13 +2,17 @@
 the paper's balanced counts.
 ``idenet label-stats``: the same labelling, counted per rule before balancing (nothing is cached).
 
-Bad input (missing data root, unknown scenario, unreadable track file or map) ends with one ``error:`` line
-and exit status 2, never a traceback: the user can act on the message, not on a stack.
+Both hold typer options, one library call (:func:`idenet_train.cache.build_cache`,
+:func:`idenet_train.label_stats.label_stats`) with a progress bar, and their tables. Bad input (missing data
+root, unknown scenario, unreadable track file or map) ends with one ``error:`` line and exit status 1, never
+a traceback: the user can act on the message, not on a stack.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -52,51 +56,37 @@ def label(
     drawn from them when training and evaluating)."""
     from rich.console import Console
 
+    from idenet_train.cache import build_cache
+
     console = Console()
-    with user_errors():
-        stats = build_cache(out, data, scenario, seed, console)
+    with user_errors(), labelling_progress(console) as show:
+        stats = build_cache(out, data, scenario, on_recording=show)
     console.print(stats_table(stats))
 
 
-def build_cache(
-    out: Path, data: Path | None, scenario_names: list[str] | None, seed: int, console: object
-) -> list[tuple[str, int, int, int, int]]:
-    """Label and save every pair; returns per scenario the balanced counts (name, #samples, #positive,
-    #negative, #not-sure), the paper's statistics table."""
-    import numpy as np
+@contextlib.contextmanager
+def labelling_progress(console: object) -> Iterator[Callable[[str, Path, int, int], None]]:
+    """A progress bar fed by the library's ``on_recording(scenario, path, done, total)``. It is drawn from
+    the first recording on, so that a bad root or scenario stays one ``error:`` line, and stopped before any
+    error is printed."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from idenet_infer.tracks import load_tracks
-    from idenet_train.data_root import map_path, scenario_recordings
-    from idenet_train.dataset import balanced_counts, label_recording, save_samples
-    from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE, LabelConfig
-    from idenet_train.maps import load_map
-
-    root, files = scenario_recordings(data, scenario_names)
-    config = LabelConfig()
-    stats = []
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=console) as progress:  # type: ignore[arg-type]
-        task = progress.add_task("labelling", total=sum(len(f) for f in files.values()))
-        for name in files:
-            mp = map_path(root, name)
-            zones = load_map(mp).stop_zones if mp is not None else ()
-            parts = []
-            for path in files[name]:
-                progress.update(task, description=f"{name} {path.name}")
-                parts.append(label_recording(load_tracks(path), zones, config, scenario=name))
-                progress.advance(task)
-            folder = out / name
-            folder.mkdir(parents=True, exist_ok=True)
-            for stale in folder.glob("*.npz"):
-                stale.unlink()
-            for part in parts:
-                if len(part):
-                    save_samples(part, folder / f"{part.recording[0]}.npz")
-            w = np.concatenate([part.whether for part in parts]) if parts else np.zeros(0, np.int8)
-            kept = balanced_counts(*(int((w == k).sum()) for k in (POSITIVE, NEGATIVE, NOT_SURE)))
-            stats.append((name, *(kept[k] for k in ("samples", "positive", "negative", "not_sure"))))
-    return stats
+    progress = Progress(*columns, console=console)  # type: ignore[arg-type]
+    task = progress.add_task("labelling", total=None)
+
+    def show(name: str, path: Path, done: int, total: int) -> None:
+        if not progress.live.is_started:
+            progress.start()
+        progress.update(task, description=f"{name} {path.name}", completed=done, total=total)
+
+    try:
+        yield show
+        if progress.live.is_started:
+            progress.update(task, description="labelled", completed=progress.tasks[0].total)
+    finally:
+        if progress.live.is_started:
+            progress.stop()
 
 
 def stats_table(stats: list[tuple[str, int, int, int, int]]) -> object:
@@ -131,7 +121,6 @@ def label_stats(
     Example: idenet label-stats --data ../shared/interaction --json label_stats.json
     """
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from idenet_train.data_root import resolve_root, short_name
     from idenet_train.label_stats import label_stats as compute
@@ -140,22 +129,9 @@ def label_stats(
     if json_out is not None and json_out.is_dir():  # found out now, not after minutes of labelling
         fail(f"--json {json_out} is a folder; give a file name such as {json_out / 'label_stats.json'}")
     console = Console()
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    progress = Progress(*columns, console=console)
-    task = progress.add_task("labelling", total=None)
-
-    def show(name: str, path: Path, done: int, total: int) -> None:
-        if not progress.live.is_started:  # only once root and scenarios are good: their errors stay one line
-            progress.start()
-        progress.update(task, description=f"{name} {path.name}", completed=done, total=total)
-
     with user_errors():
-        try:
+        with labelling_progress(console) as show:
             stats = compute(data, scenario, on_recording=show, yield_signs=yield_signs)
-            progress.update(task, description="labelled", completed=progress.tasks[0].total)
-        finally:
-            if progress.live.is_started:
-                progress.stop()
         if json_out is not None:
             json_out.parent.mkdir(parents=True, exist_ok=True)
             payload = {

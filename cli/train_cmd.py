@@ -9,19 +9,12 @@ from typing import Annotated
 import typer
 
 from ._exit import fail, user_errors
-
-DEFAULT_CACHE = Path("cache/labels")
+from ._options import DEFAULT_CACHE, CacheOption
 
 
 def train(
     out: Annotated[Path, typer.Option("--out", "-o", help="Run folder: metrics.jsonl, best.pt, last.pt.")],
-    data: Annotated[
-        Path,
-        typer.Option(
-            "--data",
-            help="Label cache written by `idenet label` (DIR/<scenario>/<recording>.npz), not the dataset root.",
-        ),
-    ] = DEFAULT_CACHE,
+    data: CacheOption = DEFAULT_CACHE,
     scenario: Annotated[
         list[str] | None,
         typer.Option(
@@ -70,7 +63,7 @@ def train(
     """
     from idenet_train.cache import load_split, resolve_cache, resolve_scenarios
     from idenet_train.data_root import short_name
-    from idenet_train.train import preset
+    from idenet_train.train import data_info, preset
     from idenet_train.train import train as run_training
 
     if without:
@@ -154,22 +147,6 @@ def without_inputs(model, names: list[str]):
     if "path" in names:
         off["window_features"] = False
     return replace(model, **off)
-
-
-def data_info(cache: Path, scenarios: list[str], train_set, val_set) -> dict:
-    """What the checkpoint records about its data: scenarios, recordings per split, sample counts."""
-    import numpy as np
-
-    return {
-        "cache": str(cache),
-        "scenarios": scenarios,
-        "split_rule": "recording index % 10: 0 test, 1 val, else train (idenet_train.splits)",
-        "train_recordings": sorted({f"{s}/{r}" for s, r in zip(train_set.scenario, train_set.recording, strict=True)}),
-        "val_recordings": sorted({f"{s}/{r}" for s, r in zip(val_set.scenario, val_set.recording, strict=True)}),
-        "n_train": len(train_set),
-        "n_val": len(val_set),
-        "n_train_labelled": int(np.sum(train_set.whether != -100)),
-    }
 
 
 def register(app: typer.Typer) -> None:

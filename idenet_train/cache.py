@@ -1,4 +1,5 @@
-"""The label cache as the training commands read it, with one-line errors for the usual mistakes.
+"""The label cache: written by :func:`build_cache` (``idenet label``) and read by the training commands, with
+one-line errors for the usual mistakes.
 
 ``--data`` of ``idenet train|evaluate|experiments`` is the label cache that ``idenet label`` writes
 (``DIR/<scenario>/<recording>.npz``), not the INTERACTION root: labelling takes minutes and is done once.
@@ -6,11 +7,65 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from idenet_train.data_root import DataError, short_name
 from idenet_train.dataset import Samples, load_samples
+
+#: Per scenario, the paper's balanced counts: name, #samples, #positive, #negative, #not-sure.
+ScenarioCounts = tuple[str, int, int, int, int]
+
+
+def build_cache(
+    out: Path,
+    data: str | Path | None = None,
+    scenario_names: Sequence[str] | None = None,
+    on_recording: Callable[[str, Path, int, int], None] | None = None,
+) -> list[ScenarioCounts]:
+    """Label every co-present vehicle pair of the chosen scenarios' recordings with the rules and save them as
+    ``out/<scenario>/<recording>.npz`` (what ``idenet label`` does); returns the paper's statistics table.
+
+    The root and scenarios are resolved as in :func:`~idenet_train.data_root.scenario_recordings`; a
+    scenario without a map gets no stop rule. A scenario's old files are replaced only once all its
+    recordings are labelled (a bad track file leaves them as they were), each file written atomically.
+    ``on_recording(scenario, path, done, total)`` is called before each recording, as in
+    :func:`idenet_train.label_stats.label_stats` (for a progress bar). Raises
+    :class:`~idenet_train.data_root.DataError` for a bad root or scenario and
+    :class:`~idenet_infer.tracks.TrackFileError` / ``OSError`` for an unreadable track file or map.
+    """
+    import numpy as np
+
+    from idenet_infer.tracks import load_tracks
+    from idenet_train.data_root import map_path, scenario_recordings
+    from idenet_train.dataset import balanced_counts, label_recording, save_samples
+    from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE, LabelConfig
+    from idenet_train.maps import load_map
+
+    root, files = scenario_recordings(data, scenario_names)
+    config = LabelConfig()
+    total, done = sum(len(f) for f in files.values()), 0
+    stats = []
+    for name, paths in files.items():
+        mp = map_path(root, name)
+        zones = load_map(mp).stop_zones if mp is not None else ()
+        parts = []
+        for path in paths:
+            if on_recording is not None:
+                on_recording(name, path, done, total)
+            parts.append(label_recording(load_tracks(path), zones, config, scenario=name))
+            done += 1
+        folder = Path(out) / name
+        folder.mkdir(parents=True, exist_ok=True)
+        for stale in folder.glob("*.npz"):
+            stale.unlink()
+        for part in parts:
+            if len(part):
+                save_samples(part, folder / f"{part.recording[0]}.npz")
+        w = np.concatenate([part.whether for part in parts]) if parts else np.zeros(0, np.int8)
+        kept = balanced_counts(*(int((w == k).sum()) for k in (POSITIVE, NEGATIVE, NOT_SURE)))
+        stats.append((name, *(kept[k] for k in ("samples", "positive", "negative", "not_sure"))))
+    return stats
 
 
 def resolve_cache(data: str | Path) -> Path:

@@ -28,7 +28,7 @@ import torch
 from idenet_infer.results import longest_run as sdk_longest_run
 from idenet_train.batching import lengths_of, make_batch, sequential_batches
 from idenet_train.dataset import balanced_index, ragged_rows
-from idenet_train.labels import RULE_BOTH, RULE_STOP, RULE_TTC
+from idenet_train.labels import NOT_SURE, RULE_BOTH, RULE_STOP, RULE_TTC
 from idenet_train.model import IDENet
 
 TYPE_NAMES = ("Noticing", "Yielding", "Caution")
@@ -126,7 +126,7 @@ def whether_when_metrics(samples, preds: Predictions, whether_from_when: bool = 
     for its when-only ablation.
     """
     windows = predicted_windows(preds)
-    labelled = samples.whether != -100
+    labelled = samples.whether != NOT_SURE
     decided = np.array([s >= 0 for s, _ in windows]) if whether_from_when else preds.p_whether > threshold
     whether_acc = float((decided[labelled] == (samples.whether[labelled] == 1)).mean()) if labelled.any() else None
     ious = positive_ious(samples, windows)
@@ -281,7 +281,7 @@ def f1_score(tp: int, fp: int, fn: int) -> float | None:
 
 def detection_metrics(labels: np.ndarray, decided: np.ndarray) -> dict:
     """Precision, recall and F1 of ``decided`` against ``labels`` (1/0; -100 left out), with the counts."""
-    labelled = labels != -100
+    labelled = labels != NOT_SURE
     y, d = labels[labelled] == 1, decided[labelled]
     tp, fp, fn = int((y & d).sum()), int((~y & d).sum()), int((y & ~d).sum())
     precision = tp / (tp + fp) if tp + fp else None
@@ -292,7 +292,7 @@ def detection_metrics(labels: np.ndarray, decided: np.ndarray) -> dict:
 def calibration_error(labels: np.ndarray, p: np.ndarray, bins: int = 10) -> dict:
     """Expected calibration error over equal-width bins of ``p`` (labelled pairs), and each bin's
     (mean p, positive rate, count)."""
-    labelled = labels != -100
+    labelled = labels != NOT_SURE
     y, q = (labels[labelled] == 1).astype(np.float64), p[labelled].astype(np.float64)
     which = np.minimum((q * bins).astype(np.int64), bins - 1)
     table, ece = [], 0.0
@@ -343,7 +343,7 @@ def every_pair_metrics(samples, decided: np.ndarray, windows: list[tuple[int, in
 def fit_calibration(samples, whether_logit: np.ndarray, steps: int = 500) -> tuple[float, float]:
     """Platt scaling of the whether logit [N] on ``samples`` (every pair of validation): the (scale, bias) that
     minimise the log loss of ``sigmoid(scale * logit + bias)`` over labelled pairs (Newton's method)."""
-    labelled = samples.whether != -100
+    labelled = samples.whether != NOT_SURE
     x = whether_logit[labelled].astype(np.float64)
     y = (samples.whether[labelled] == 1).astype(np.float64)
     if len(np.unique(y)) < 2:
@@ -375,7 +375,7 @@ def fit_isotonic(samples, p_whether: np.ndarray, bin_pairs: int = ISOTONIC_BIN_P
     the range."""
     from scipy.optimize import isotonic_regression
 
-    labelled = samples.whether != -100
+    labelled = samples.whether != NOT_SURE
     order = np.argsort(p_whether[labelled], kind="stable")
     p = p_whether[labelled][order].astype(np.float64)
     y = (samples.whether[labelled][order] == 1).astype(np.float64)
@@ -497,7 +497,7 @@ def length_bins(samples, decided: np.ndarray, edges: tuple[int, ...] = LENGTH_BI
     """Whether accuracy of ``decided`` over labelled pairs in each length bin (steps), keyed ``"50-200"``,
     ``"400+"`` and so on, with the pair counts (accuracy None for an empty bin)."""
     lengths = np.diff(samples.offsets)
-    labelled = samples.whether != -100
+    labelled = samples.whether != NOT_SURE
     out = {}
     for k, lo in enumerate(edges):
         hi = edges[k + 1] if k + 1 < len(edges) else None

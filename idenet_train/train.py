@@ -39,6 +39,7 @@ from idenet_train.evaluate import (
     name_types,
     predict,
 )
+from idenet_train.labels import NOT_SURE
 from idenet_train.losses import LossWeights, total_loss
 from idenet_train.model import PRESETS, IDENet, ModelConfig
 
@@ -329,6 +330,21 @@ def train(
     best.metrics["train_seconds"] = round(time.perf_counter() - t0, 1)
     save_checkpoint(out_dir / "best.pt", best)
     return TrainResult(best, best_epoch, history, time.perf_counter() - t0)
+
+
+def data_info(cache: Path, scenarios: list[str], train_set, val_set) -> dict:
+    """What a checkpoint records about its data (``train(..., data_info=)``): the cache, scenarios,
+    recordings per split and sample counts, so that a run says what it was trained and selected on."""
+    return {
+        "cache": str(cache),
+        "scenarios": scenarios,
+        "split_rule": "recording index % 10: 0 test, 1 val, else train (idenet_train.splits)",
+        "train_recordings": sorted({f"{s}/{r}" for s, r in zip(train_set.scenario, train_set.recording, strict=True)}),
+        "val_recordings": sorted({f"{s}/{r}" for s, r in zip(val_set.scenario, val_set.recording, strict=True)}),
+        "n_train": len(train_set),
+        "n_val": len(val_set),
+        "n_train_labelled": int(np.sum(train_set.whether != NOT_SURE)),
+    }
 
 
 def finalize(

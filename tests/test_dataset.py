@@ -167,6 +167,33 @@ def test_label_command_caches_every_pair_and_the_balanced_protocol_is_drawn_when
     ]
 
 
+def test_build_cache_reports_each_recording_and_replaces_a_scenarios_stale_files(tmp_path):
+    from idenet_train.cache import build_cache
+
+    root, out = _fake_root(tmp_path), tmp_path / "cache"
+    stale = out / "DR_USA_Roundabout_XX" / "vehicle_tracks_009.npz"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"from an earlier labelling")
+    seen = []
+    stats = build_cache(out, root, ["XX"], on_recording=lambda s, p, done, total: seen.append((p.name, done, total)))
+    assert seen == [("vehicle_tracks_000.csv.gz", 0, 2), ("vehicle_tracks_001.csv.gz", 1, 2)]
+    assert stats == [("DR_USA_Roundabout_XX", 2, 2, 0, 0)]  # two positives, no negatives to balance against
+    assert sorted(p.name for p in stale.parent.iterdir()) == ["vehicle_tracks_000.npz", "vehicle_tracks_001.npz"]
+
+
+def test_a_bad_track_file_leaves_the_scenarios_cache_as_it_was(tmp_path):
+    from idenet_infer.tracks import TrackFileError
+    from idenet_train.cache import build_cache
+
+    root, out = _fake_root(tmp_path), tmp_path / "cache"
+    build_cache(out, root, ["XX"])
+    before = {p.name: p.read_bytes() for p in (out / "DR_USA_Roundabout_XX").iterdir()}
+    (root / "recorded_trackfiles" / "DR_USA_Roundabout_XX" / "vehicle_tracks_001.csv.gz").write_bytes(b"not gzip")
+    with pytest.raises((TrackFileError, OSError)):
+        build_cache(out, root, ["XX"])
+    assert {p.name: p.read_bytes() for p in (out / "DR_USA_Roundabout_XX").iterdir()} == before
+
+
 def test_label_command_one_scenario_by_short_name(tmp_path):
     root = _fake_root(tmp_path)
     result = runner.invoke(app, ["label", "--data", str(root), "--scenario", "XX", "--out", str(tmp_path / "c")])
