@@ -39,10 +39,10 @@ def explain(
 
     Example: idenet explain DATA/recorded_trackfiles/DR_USA_Intersection_MA/vehicle_tracks_000.csv.gz --pair 63-65
     """
+    from idenet_infer.layout import map_for
     from idenet_infer.tracks import TrackFileError, load_tracks
     from idenet_train.explain import PairError, explain_pair
     from idenet_train.maps import MapError, load_map
-    from idenet_viz.map_layer import find_map
 
     try:
         ids = _parse_pair(pair)
@@ -51,7 +51,7 @@ def explain(
 
             require_matplotlib()  # before the slow part
         tracks = load_tracks(recording)
-        map_path = map_file if map_file is not None else find_map(recording)
+        map_path = map_file if map_file is not None else map_for(recording)
         zones = load_map(map_path).stop_zones if map_path is not None else ()
         explanation = explain_pair(tracks, ids, zones)
         if plot is not None:

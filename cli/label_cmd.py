@@ -122,7 +122,7 @@ def label_stats(
     """
     from rich.console import Console
 
-    from idenet_train.data_root import resolve_root, short_name
+    from idenet_infer.layout import resolve_root, short_name
     from idenet_train.label_stats import label_stats as compute
     from idenet_train.label_stats import totals
 
@@ -160,7 +160,7 @@ def source_table(stats: list[ScenarioLabelStats]) -> object:
     """Stop positions per scenario and map source (a map without any is a note, not an error)."""
     from rich.table import Table
 
-    from idenet_train.data_root import short_name
+    from idenet_infer.layout import short_name
     from idenet_train.maps import STOP_SOURCES
 
     table = Table(title="Stop positions per map source")
@@ -178,7 +178,7 @@ def rule_table(stats: list[ScenarioLabelStats]) -> object:
     """Before balancing: pairs, negatives, each rule's verdicts, positives per rule, precedence, window."""
     from rich.table import Table
 
-    from idenet_train.data_root import short_name
+    from idenet_infer.layout import short_name
     from idenet_train.label_stats import COUNTS, totals
 
     table = Table(
@@ -235,7 +235,7 @@ def window_table(stats: list[ScenarioLabelStats]) -> object:
     """The TTC rule's windows with the paper's l_start beside those without (one car through first)."""
     from rich.table import Table
 
-    from idenet_train.data_root import short_name
+    from idenet_infer.layout import short_name
     from idenet_train.label_stats import totals, window_summary
 
     table = Table(

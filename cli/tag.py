@@ -354,12 +354,12 @@ def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
     Rule windows need the map's stop lines, so they are computed only when a map is known; without one
     the timeline shows the model's window alone rather than a rule window that ignores stop lines.
     """
+    from idenet_infer.layout import map_for
     from idenet_viz import plot_pair_results
-    from idenet_viz.map_layer import find_map
     from idenet_viz.rule_windows import rule_windows
 
     chosen = list(results) if options.pairs is not None else results.interacting
-    map_path = options.map_path or find_map(tracks.source)
+    map_path = options.map_path or map_for(tracks.source)
     windows = None
     if map_path is not None and chosen:
         windows = rule_windows(tracks, [(p.track_id_1, p.track_id_2) for p in chosen], map_path)

@@ -61,8 +61,8 @@ def train(
 
     Example: idenet train --data cache/labels --config small --out runs/small
     """
+    from idenet_infer.layout import short_name
     from idenet_train.cache import load_split, resolve_cache, resolve_scenarios
-    from idenet_train.data_root import short_name
     from idenet_train.train import data_info, preset
     from idenet_train.train import train as run_training
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import onnxruntime as ort
 
 from idenet_infer.errors import IdenetError
+from idenet_infer.layout import TRACKS, find_root
 from idenet_infer.tagger import Tagger
 from idenet_infer.tracks import load_tracks
 from idenet_train.checkpoint import load_checkpoint
@@ -22,7 +23,6 @@ from .onnx_export import TagGraph, to_onnx, write_atomic
 from .parity import ParityReport, check_parity, parity_batches
 from .quantize import Agreement, agreement, quantize_int8
 
-REPO = Path(__file__).resolve().parents[1]
 #: One recording per roundabout/intersection kind: real pairs for parity and the int8 agreement.
 AGREEMENT_RECORDINGS = (
     "DR_USA_Roundabout_FT/vehicle_tracks_000.csv.gz",
@@ -44,17 +44,11 @@ class ExportReport:
     int8_agreement: Agreement | None = None
 
 
-def data_root() -> Path | None:
-    """IDENET_DATA if set, else ``../shared/interaction`` beside the repository; None when absent."""
-    env = os.environ.get("IDENET_DATA")
-    root = Path(env) if env else REPO.parent / "shared" / "interaction"
-    return root if (root / "recorded_trackfiles").is_dir() else None
-
-
 def real_recordings(root: Path | None) -> list[Path]:
+    """The parity recordings under the dataset root (:func:`idenet_infer.layout.find_root`), where it is."""
     if root is None:
         return []
-    return [p for r in AGREEMENT_RECORDINGS if (p := root / "recorded_trackfiles" / r).is_file()]
+    return [p for r in AGREEMENT_RECORDINGS if (p := root / TRACKS / r).is_file()]
 
 
 def int8_path(out: Path) -> Path:
@@ -76,7 +70,7 @@ def export_checkpoint(
     ckpt = load_checkpoint(checkpoint)
     model = to_onnx(ckpt)
     log(f"exported {model.graph.name or 'graph'}: opset {model.opset_import[0].version}, IR {model.ir_version}")
-    recordings = list(recordings) if recordings is not None else real_recordings(data_root())
+    recordings = list(recordings) if recordings is not None else real_recordings(find_root())
     real = load_tracks(recordings[0]) if recordings else None
     if real is None:
         log("no INTERACTION recording found (IDENET_DATA): parity on random pairs only")

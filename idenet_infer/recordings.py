@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from idenet_infer.errors import DatasetError, IdenetError
+from idenet_infer.layout import TRACKS, is_dataset_root
 from idenet_infer.readers import is_meta_file
 from idenet_infer.tagger import Tagger
 from idenet_infer.tracks import TrackFileError, load_tracks
@@ -63,7 +64,7 @@ def discover_recordings(
         return [Recording(root.resolve().parent.name, recording_name(root), root)]
     if not root.is_dir():
         raise DatasetError(f"{root}: no such file or folder")
-    base = root / "recorded_trackfiles" if (root / "recorded_trackfiles").is_dir() else root
+    base = root / TRACKS if is_dataset_root(root) else root
     skip = [p.resolve() for p in exclude]
     found: dict[str, Recording] = {}
     problems: list[Failure] = []

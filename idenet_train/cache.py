@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from idenet_train.data_root import DataError, short_name
+from idenet_infer.layout import DataError, is_dataset_root, short_name
 from idenet_train.dataset import Samples, load_samples
 
 #: Per scenario, the paper's balanced counts: name, #samples, #positive, #negative, #not-sure.
@@ -26,18 +26,18 @@ def build_cache(
     """Label every co-present vehicle pair of the chosen scenarios' recordings with the rules and save them as
     ``out/<scenario>/<recording>.npz`` (what ``idenet label`` does); returns the paper's statistics table.
 
-    The root and scenarios are resolved as in :func:`~idenet_train.data_root.scenario_recordings`; a
+    The root and scenarios are resolved as in :func:`~idenet_infer.layout.scenario_recordings`; a
     scenario without a map gets no stop rule. A scenario's old files are replaced only once all its
     recordings are labelled (a bad track file leaves them as they were), each file written atomically.
     ``on_recording(scenario, path, done, total)`` is called before each recording, as in
     :func:`idenet_train.label_stats.label_stats` (for a progress bar). Raises
-    :class:`~idenet_train.data_root.DataError` for a bad root or scenario and
+    :class:`~idenet_infer.layout.DataError` for a bad root or scenario and
     :class:`~idenet_infer.tracks.TrackFileError` / ``OSError`` for an unreadable track file or map.
     """
     import numpy as np
 
+    from idenet_infer.layout import map_path, scenario_recordings
     from idenet_infer.tracks import load_tracks
-    from idenet_train.data_root import map_path, scenario_recordings
     from idenet_train.dataset import balanced_counts, label_recording, save_samples
     from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE, LabelConfig
     from idenet_train.maps import load_map
@@ -71,7 +71,7 @@ def build_cache(
 def resolve_cache(data: str | Path) -> Path:
     """The cache folder; a dataset root or an empty folder is refused with what to run instead."""
     path = Path(data)
-    if (path / "recorded_trackfiles").is_dir():
+    if is_dataset_root(path):
         raise DataError(
             f"{path} is the INTERACTION dataset root, not a label cache: run `idenet label --out cache/labels` "
             "first, then pass --data cache/labels"

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_train.data_root import short_name
+from idenet_infer.layout import short_name
 from idenet_train.dataset import Samples, load_samples
 from idenet_train.evaluate import evaluate, named_shares
 from idenet_train.losses import LossWeights

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from idenet_infer.layout import map_path, scenario_recordings
 from idenet_infer.recordings import recording_name
 from idenet_infer.tracks import Tracks, load_tracks
-from idenet_train.data_root import map_path, scenario_recordings
 from idenet_train.dataset import balanced_counts
 from idenet_train.labels import (
     NEGATIVE,
@@ -237,7 +237,7 @@ def label_stats(
     ``yield_signs`` reads yield signs' reference lines as stop positions too (off in the labeller).
     ``on_recording(scenario, path, done, total)`` is called before each recording is labelled, with the
     number of recordings done so far and in all (for a progress bar). Raises
-    :class:`~idenet_train.data_root.DataError` for a bad root or scenario and
+    :class:`~idenet_infer.layout.DataError` for a bad root or scenario and
     :class:`~idenet_infer.tracks.TrackFileError` / ``OSError`` for an unreadable track file or map.
     """
     config = config or LabelConfig()

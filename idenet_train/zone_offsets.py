@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from idenet_infer.layout import map_path, scenario_recordings
 from idenet_infer.pairs import rows_at
 from idenet_infer.tracks import Tracks, load_tracks
-from idenet_train.data_root import map_path, scenario_recordings
 from idenet_train.labels import LabelConfig, StopEvent, stop_events
 from idenet_train.maps import StopZone, load_map
 

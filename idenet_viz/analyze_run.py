@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_train.data_root import short_name
+from idenet_infer.layout import short_name
 from idenet_viz import analysis
 
 METRICS_LOG = "metrics.jsonl"
@@ -124,7 +124,7 @@ def run_analysis(
     """Write the four analysis figures to ``out`` and return their paths (``max_test_pairs`` None: every
     test pair); the training-curves figure is
     skipped (with a message) when no metrics log is found. Bad input raises ``ValueError``,
-    ``FileNotFoundError`` or ``idenet_train.data_root.DataError`` with a message naming it."""
+    ``FileNotFoundError`` or ``idenet_infer.layout.DataError`` with a message naming it."""
     from idenet_train import type_analysis
     from idenet_train.cache import load_split, resolve_cache
     from idenet_train.checkpoint import load_checkpoint

@@ -30,7 +30,7 @@ def plot_zone_offsets(
     offsets: dict[str, np.ndarray], out: str | os.PathLike, depth_m: float, old_depth_m: float
 ) -> Path:
     """Histogram per scenario of :func:`idenet_train.zone_offsets.scenario_offsets`, with both depths marked."""
-    from idenet_train.data_root import short_name
+    from idenet_infer.layout import short_name
 
     names = list(offsets)
     fig = new_figure(7.0, 1.6 * len(names) + 0.6)
@@ -118,8 +118,8 @@ def no_start_pairs(tracks, stop_zones, count: int = 1) -> list[tuple[str, str]]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from idenet_infer.layout import map_path, resolve_root, short_name
     from idenet_infer.tracks import load_tracks
-    from idenet_train.data_root import map_path, resolve_root, short_name
     from idenet_train.explain import explain_pair
     from idenet_train.labels import LabelConfig
     from idenet_train.maps import load_map

@@ -17,16 +17,6 @@ MAP_HINT = "drawing a Lanelet2 map needs lanelet2: pip install 'idenet[viz]'"
 BORDER_KINDS = frozenset({"curbstone", "road_border", "guard_rail", "fence", "wall"})
 
 
-def find_map(track_file: str | os.PathLike) -> Path | None:
-    """The map of a recording in the dataset's layout (``ROOT/recorded_trackfiles/<scenario>/...`` next to
-    ``ROOT/maps/<scenario>.osm``), or None when the recording is elsewhere or the map is missing."""
-    path = Path(track_file)
-    if len(path.parents) < 3 or path.parents[1].name != "recorded_trackfiles":
-        return None
-    candidate = path.parents[2] / "maps" / f"{path.parent.name}.osm"
-    return candidate if candidate.is_file() else None
-
-
 def load_scenario_map(path: str | os.PathLike):  # -> idenet_train.maps.ScenarioMap
     """The map's stop lines and lane boundaries (cached per file); ``ImportError`` with the install hint
     without lanelet2."""

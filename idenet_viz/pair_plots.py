@@ -17,11 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+from idenet_infer.layout import map_for
 from idenet_infer.pairs import rows_at
 from idenet_infer.recordings import recording_name as recording_file_name
 from idenet_infer.results import PairResult, TagResults
 from idenet_infer.tracks import Tracks
-from idenet_viz.map_layer import draw_map, find_map
+from idenet_viz.map_layer import draw_map
 from idenet_viz.style import (
     NONE_COLOUR,
     RULE_COLOUR,
@@ -318,7 +319,7 @@ def plot_pair_results(
     """
     require_matplotlib()
     if map_path is None:
-        map_path = find_map(tracks.source)
+        map_path = map_for(tracks.source)
     elif not Path(map_path).is_file():
         raise FileNotFoundError(f"{map_path}: no such map file")
     if model_name is None:

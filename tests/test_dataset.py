@@ -8,9 +8,9 @@ import scenes
 from idenet_cli.main import _register, app
 from typer.testing import CliRunner
 
+from idenet_infer.layout import DataError, resolve_root, resolve_scenario, scenarios
 from idenet_infer.recordings import recording_name
 from idenet_infer.tracks import tracks_from_columns
-from idenet_train.data_root import DataError, resolve_root, resolve_scenario, scenarios
 from idenet_train.dataset import Samples, balance, label_recording, load_samples, save_samples
 from idenet_train.labels import LabelConfig
 from idenet_train.splits import split_of
@@ -144,6 +144,22 @@ def test_data_root_from_argument_env_and_scenarios_by_short_name(tmp_path, monke
     with pytest.raises(DataError, match="has no recorded_trackfiles"):
         resolve_root(tmp_path / "nothing")
     assert recording_name(root / "a" / "vehicle_tracks_007.csv.gz") == "vehicle_tracks_007"
+
+
+def test_find_root_is_resolve_root_without_the_error_and_maps_are_found_beside_the_tracks(tmp_path, monkeypatch):
+    from idenet_infer.layout import find_root, is_dataset_root, map_for
+
+    root = _fake_root(tmp_path)
+    assert is_dataset_root(root) and not is_dataset_root(root / "recorded_trackfiles")
+    assert find_root(root) == root and find_root(tmp_path / "nothing") is None
+    monkeypatch.setenv("IDENET_DATA", str(tmp_path / "nothing"))
+    assert find_root() is None
+    track_file = root / "recorded_trackfiles" / "DR_USA_Roundabout_XX" / "vehicle_tracks_000.csv.gz"
+    assert map_for(track_file) is None  # no maps/ folder yet
+    (root / "maps").mkdir()
+    (root / "maps" / "DR_USA_Roundabout_XX.osm").write_text("<osm/>")
+    assert map_for(track_file) == root / "maps" / "DR_USA_Roundabout_XX.osm"
+    assert map_for(tmp_path / "vehicle_tracks_000.csv") is None  # a file outside the layout
 
 
 runner = CliRunner()

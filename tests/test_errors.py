@@ -23,8 +23,8 @@ def test_every_error_a_user_can_cause_is_an_idenet_error_and_a_value_error():
     try:
         from idenet_export.pipeline import ExportError
 
+        from idenet_infer.layout import DataError
         from idenet_train.checkpoint import CheckpointError
-        from idenet_train.data_root import DataError
     except ImportError:  # the train extra is not installed
         pass
     else:

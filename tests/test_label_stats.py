@@ -17,9 +17,9 @@ import pytest
 from idenet_cli.main import _register, app
 from typer.testing import CliRunner
 
+from idenet_infer.layout import DataError, map_path, recordings
 from idenet_infer.recordings import recording_name
 from idenet_infer.tracks import load_tracks
-from idenet_train.data_root import DataError, map_path, recordings
 from idenet_train.dataset import label_recording, load_samples
 from idenet_train.label_stats import COUNTS, label_stats, recording_label_stats, totals
 from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE

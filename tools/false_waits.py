@@ -36,8 +36,8 @@ sys.path.insert(0, str(REPO))
 
 from idenet_cli.evaluate_cmd import markdown_head, markdown_row  # noqa: E402
 
+from idenet_infer.layout import map_path, resolve_root, short_name  # noqa: E402
 from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
-from idenet_train.data_root import map_path, resolve_root, short_name  # noqa: E402
 from idenet_train.dataset import Samples  # noqa: E402
 from idenet_train.evaluate import detection_metrics  # noqa: E402
 from idenet_train.features import STEP_S  # noqa: E402

@@ -32,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
+from idenet_infer.layout import map_path, scenario_recordings, short_name
 from idenet_infer.pairs import co_present_pairs, rows_at
 from idenet_infer.tracks import load_tracks
 from idenet_train import labels
-from idenet_train.data_root import map_path, scenario_recordings, short_name
 from idenet_train.labels import LabelConfig, RuleLabels, StopLabels, combine
 from idenet_train.maps import load_map
 

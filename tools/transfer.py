@@ -46,9 +46,9 @@ from idenet_cli.evaluate_cmd import (  # noqa: E402
 )
 
 from idenet_infer.files import atomic_write  # noqa: E402
+from idenet_infer.layout import short_name  # noqa: E402
 from idenet_train.baselines import StandstillParams  # noqa: E402
 from idenet_train.cache import DataError, resolve_cache, resolve_scenarios  # noqa: E402
-from idenet_train.data_root import short_name  # noqa: E402
 from idenet_train.evaluate import f1_score  # noqa: E402
 from idenet_train.splits import split_of  # noqa: E402
 

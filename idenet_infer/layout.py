@@ -1,4 +1,5 @@
-"""Finding the INTERACTION data: the dataset root, its scenarios (by short or full name), recordings, maps.
+"""The INTERACTION dataset's layout, in one place: the root, its scenarios (by short or full name),
+recordings and maps. Standard library only, so the SDK, training, export, pictures and tests all read it.
 
 The root is in the dataset's official layout (``maps/<scenario>.osm``,
 ``recorded_trackfiles/<scenario>/vehicle_tracks_NNN.csv[.gz]``). It is taken from an explicit argument,
@@ -17,6 +18,8 @@ from idenet_infer.errors import IdenetError
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_ROOT = REPO.parent / "shared" / "interaction"
+#: The root's folders of track files (one per scenario) and of Lanelet2 maps.
+TRACKS, MAPS = "recorded_trackfiles", "maps"
 _RECORDING = re.compile(r"^vehicle_tracks_(\d+)\.csv(\.gz)?$")
 
 
@@ -24,23 +27,39 @@ class DataError(IdenetError):
     """The data root, a scenario or a recording cannot be found; the message says which and where."""
 
 
-def resolve_root(data: str | os.PathLike | None = None) -> Path:
-    """The dataset root: ``data``, else ``$IDENET_DATA``, else ``../shared/interaction``."""
+def is_dataset_root(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a dataset root in the official layout (it has ``recorded_trackfiles/``)."""
+    return (Path(path) / TRACKS).is_dir()
+
+
+def _candidate_root(data: str | os.PathLike | None) -> tuple[Path, str]:
     if data is not None:
-        root, origin = Path(data), "--data"
-    elif os.environ.get("IDENET_DATA"):
-        root, origin = Path(os.environ["IDENET_DATA"]), "IDENET_DATA"
-    else:
-        root, origin = DEFAULT_ROOT, "the default location"
-    if not (root / "recorded_trackfiles").is_dir():
-        raise DataError(f"INTERACTION data root {root} (from {origin}) has no recorded_trackfiles/ folder")
+        return Path(data), "--data"
+    if os.environ.get("IDENET_DATA"):
+        return Path(os.environ["IDENET_DATA"]), "IDENET_DATA"
+    return DEFAULT_ROOT, "the default location"
+
+
+def resolve_root(data: str | os.PathLike | None = None) -> Path:
+    """The dataset root: ``data``, else ``$IDENET_DATA``, else ``../shared/interaction``; :class:`DataError`
+    naming where it looked when that is no dataset root."""
+    root, origin = _candidate_root(data)
+    if not is_dataset_root(root):
+        raise DataError(f"INTERACTION data root {root} (from {origin}) has no {TRACKS}/ folder")
     return root
+
+
+def find_root(data: str | os.PathLike | None = None) -> Path | None:
+    """The dataset root as :func:`resolve_root` finds it, or None where there is none (for work that runs
+    without the data: export parity on generated pairs only, tests that skip)."""
+    root, _ = _candidate_root(data)
+    return root if is_dataset_root(root) else None
 
 
 def scenarios(root: Path) -> list[str]:
     """Full names of the scenarios that have recordings under ``root`` (hidden folders, such as the
     dataset's ``.TestScenarioForScripts``, only by explicit name)."""
-    folders = (root / "recorded_trackfiles").iterdir()
+    folders = (root / TRACKS).iterdir()
     return sorted(p.name for p in folders if p.is_dir() and not p.name.startswith(".") and recordings(root, p.name))
 
 
@@ -63,7 +82,7 @@ def scenario_recordings(
     root = resolve_root(data)
     chosen = [resolve_scenario(root, s) for s in names] if names else scenarios(root)
     if not chosen:
-        raise DataError(f"no scenarios with recordings under {root / 'recorded_trackfiles'}")
+        raise DataError(f"no scenarios with recordings under {root / TRACKS}")
     return root, {name: recordings(root, name) for name in dict.fromkeys(chosen)}
 
 
@@ -74,7 +93,7 @@ def short_name(scenario: str) -> str:
 
 def recordings(root: Path, scenario: str) -> list[Path]:
     """The scenario's vehicle track files, by recording number (pedestrian files are not paired)."""
-    folder = root / "recorded_trackfiles" / scenario
+    folder = root / TRACKS / scenario
     if not folder.is_dir():
         return []
     files = [p for p in folder.iterdir() if _RECORDING.match(p.name)]
@@ -83,5 +102,14 @@ def recordings(root: Path, scenario: str) -> list[Path]:
 
 def map_path(root: Path, scenario: str) -> Path | None:
     """The scenario's Lanelet2 map, or None when the root has none (the stop rule is then skipped)."""
-    path = root / "maps" / f"{scenario}.osm"
+    path = root / MAPS / f"{scenario}.osm"
     return path if path.is_file() else None
+
+
+def map_for(track_file: str | os.PathLike) -> Path | None:
+    """The map of a recording in the dataset's layout (``ROOT/recorded_trackfiles/<scenario>/...`` next to
+    ``ROOT/maps/<scenario>.osm``), or None when the recording is elsewhere or the map is missing."""
+    path = Path(track_file)
+    if len(path.parents) < 3 or path.parents[1].name != TRACKS:
+        return None
+    return map_path(path.parents[2], path.parent.name)
