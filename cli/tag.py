@@ -93,8 +93,10 @@ def _stderr() -> Console:
     return _console(True)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TagOptions:
+    """The command line of one ``idenet-tag`` run, validated by ``_options`` before anything is read."""
+
     recording: Path
     out: Path | None
     frames: Path | None
@@ -151,27 +153,28 @@ def _options(
         raise ValueError(f"--min-overlap must be a finite number of seconds >= 0, got {min_overlap}")
     if pairs is not None and not pairs.strip():
         raise ValueError("--pairs is empty; give ID1-ID2[,ID1-ID2...] (e.g. 12-15,3-9), or drop it to tag every pair")
+    options = TagOptions(
+        recording=recording,
+        out=out,
+        frames=frames,
+        model=model,
+        threads=threads,
+        pairs=parse_pairs(pairs) if pairs else None,
+        min_overlap_s=min_overlap,
+        plot=plot,
+        map_path=map_path,
+        gif=gif,
+        workers=workers,
+        ray=ray,
+    )
     if recording.is_dir():
-        _check_folder_options(recording, out, frames, pairs, plot, map_path, gif, workers, ray, model)
+        _check_folder(options)
     else:
-        _check_file_options(out, frames, plot, map_path, gif, workers, ray)
+        _check_file(options)
         for path, option in ((out, "--out"), (frames, "--frames")):
             if path is not None:
                 check_not_input(path, option, [recording, model, map_path])
-    return TagOptions(
-        recording,
-        out,
-        frames,
-        model,
-        threads,
-        parse_pairs(pairs) if pairs else None,
-        min_overlap,
-        plot,
-        map_path,
-        gif,
-        workers,
-        ray,
-    )
+    return options
 
 
 def _with_reader_options(options: TagOptions, agent_types: str | None, list_what: str | None) -> TagOptions:
@@ -186,19 +189,12 @@ def _with_reader_options(options: TagOptions, agent_types: str | None, list_what
     return replace(options, agent_types=types, list_what=list_what)
 
 
-def _check_file_options(
-    out: Path | None,
-    frames: Path | None,
-    plot: Path | None,
-    map_path: Path | None,
-    gif: bool,
-    workers: int,
-    ray: str | None,
-) -> None:
+def _check_file(options: TagOptions) -> None:
     """The single-file outputs are writable and the plotting extra is there, so no tagging is wasted."""
     from .tag_output import check_writable
 
-    if workers != 1 or ray is not None:
+    out, frames, plot, map_path = options.out, options.frames, options.plot, options.map_path
+    if options.workers != 1 or options.ray is not None:
         raise ValueError("--workers and --ray tag a folder of recordings; give a folder, or drop them")
     if out is not None:
         check_writable(out, "--out")
@@ -207,7 +203,7 @@ def _check_file_options(
     if out is not None and frames is not None and out.resolve() == frames.resolve():
         raise ValueError("--out and --frames name the same file")
     if plot is None:
-        if map_path is not None or gif:
+        if map_path is not None or options.gif:
             raise ValueError("--map and --gif belong to --plot DIR; add --plot")
         return
     if plot.exists() and not plot.is_dir():
@@ -224,29 +220,19 @@ def _check_file_options(
         raise ValueError(str(err)) from None
 
 
-def _check_folder_options(
-    folder: Path,
-    out: Path | None,
-    frames: Path | None,
-    pairs: str | None,
-    plot: Path | None,
-    map_path: Path | None,
-    gif: bool,
-    workers: int,
-    ray: str | None,
-    model: Path | None = None,
-) -> None:
+def _check_folder(options: TagOptions) -> None:
     """A folder goes to ``tag_dataset``, which writes one events table and nothing per recording."""
     from .tag_output import check_not_input, check_writable
 
+    folder, out, workers, ray = options.recording, options.out, options.workers, options.ray
     if out is None:
         raise ValueError(f"{folder}: is a folder; tagging a folder needs --out events.csv (or .parquet)")
     single_file = {
-        "--frames": frames is not None,
-        "--pairs": pairs is not None,
-        "--plot": plot is not None,
-        "--map": map_path is not None,
-        "--gif": gif,
+        "--frames": options.frames is not None,
+        "--pairs": options.pairs is not None,
+        "--plot": options.plot is not None,
+        "--map": options.map_path is not None,
+        "--gif": options.gif,
     }
     refused = [name for name, given in single_file.items() if given]
     if refused:
@@ -254,8 +240,8 @@ def _check_folder_options(
     check_writable(out, "--out", (".csv", ".json", ".parquet"))
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
-    if model is not None:
-        check_not_input(out, "--out", [model])
+    if options.model is not None:
+        check_not_input(out, "--out", [options.model])
     if ray is not None and (not ray.strip() or ray.startswith("-")):
         raise ValueError(f"--ray needs an ADDRESS (local, auto, HEAD_IP:6379 or ray://HEAD_IP:10001), got {ray!r}")
 
