@@ -487,7 +487,7 @@ def tag(
     ] = None,
     min_overlap: Annotated[
         float, typer.Option("--min-overlap", metavar="SECONDS", help="Shortest common time of a tagged pair.")
-    ] = 1.0,
+    ] = 1.0,  # idenet_infer.pairs.MIN_OVERLAP_S, not imported so that --help stays light (pinned by a test)
     plot: Annotated[
         Path | None,
         typer.Option("--plot", metavar="DIR", help="Draw DIR/<id1>-<id2>.png per interacting (or --pairs) pair."),

@@ -43,6 +43,7 @@ from types import ModuleType
 
 from idenet_infer.errors import DatasetError
 from idenet_infer.files import same_file
+from idenet_infer.pairs import MIN_OVERLAP_S
 from idenet_infer.part_store import PartStore, input_identity
 from idenet_infer.recordings import Failure, Outcome, Recording, discover_recordings, tag_recording
 from idenet_infer.results import EVENT_COLUMNS
@@ -90,7 +91,7 @@ def tag_dataset(
     *,
     workers: int = 1,
     model: str | os.PathLike | None = None,
-    min_overlap_s: float = 1.0,
+    min_overlap_s: float = MIN_OVERLAP_S,
     progress: Callable[[ProgressUpdate], None] | None = None,
     ray_address: str | None = None,
     agent_types: Iterable[str] = (),

@@ -20,6 +20,9 @@ from idenet_infer.tracks import Tracks
 FEATURES = ("x", "y", "vx", "vy", "cos_psi", "sin_psi", "width")
 #: A car's width where the track file has none (the pedestrian files, or a user's table without the column).
 DEFAULT_WIDTH_M = 1.8
+#: The shortest common time (s) of a pair: what a training sample is (``LabelConfig.min_overlap_s``), and so
+#: what tagging pairs every co-present pair by default (``idenet-tag --min-overlap``, pinned by a test).
+MIN_OVERLAP_S = 1.0
 
 
 @dataclass(frozen=True)

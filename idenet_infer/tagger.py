@@ -29,7 +29,7 @@ from idenet_infer.batching import length_buckets
 from idenet_infer.errors import IdenetError, escaped
 from idenet_infer.inventory import usable_pairs
 from idenet_infer.model_info import INPUT_NAMES, OUTPUT_NAMES, ModelError, ModelInfo, check_no_external_data
-from idenet_infer.pairs import FEATURES, Pairs, co_present_pairs, min_distance, padded_batch
+from idenet_infer.pairs import FEATURES, MIN_OVERLAP_S, Pairs, co_present_pairs, min_distance, padded_batch
 from idenet_infer.readers import Cases
 from idenet_infer.resample import to_interval
 from idenet_infer.results import PairResult, TagResults, Window, longest_run, pattern_of
@@ -113,7 +113,7 @@ class Tagger:
         tracks: TracksLike,
         pairs: PairsLike = None,
         *,
-        min_overlap_s: float = 1.0,
+        min_overlap_s: float = MIN_OVERLAP_S,
         progress: Progress | None = None,
     ) -> TagResults:
         """Tag ``pairs`` of a recording (see :func:`tag_pairs`); ``progress(done, total)`` is called after
@@ -304,7 +304,7 @@ def tag_pairs(
     model: str | os.PathLike | Tagger | None = None,
     threads: int = 1,
     batch_size: int = DEFAULT_BATCH_SIZE,
-    min_overlap_s: float = 1.0,
+    min_overlap_s: float = MIN_OVERLAP_S,
 ) -> TagResults:
     """Tag vehicle pairs of a recording: whether, when and what they interact.
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idenet_infer.pairs import Pairs, car_widths, co_present_pairs, rows_at
+from idenet_infer.pairs import MIN_OVERLAP_S, Pairs, car_widths, co_present_pairs, rows_at
 from idenet_infer.tracks import Tracks
 from idenet_train.maps import FrontZone, StopZone, distance_to_stop_line, front_zone
 
@@ -55,7 +55,7 @@ class LabelConfig:
     """Thresholds of the two rules; the paper's values are the defaults."""
 
     #: A sample is a pair over the frames both exist; pairs sharing fewer seconds are not samples.
-    min_overlap_s: float = 1.0
+    min_overlap_s: float = MIN_OVERLAP_S
     #: "within 20 m" of both rules: the start of the *when* window.
     near_m: float = 20.0
     #: Stop-sign rule: a standstill longer than this is a wait for others (paper: 3 s).

@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import idenet_cli.tag
 import idenet_cli.tag_output
 import pytest
 from idenet_cli.tag import app, parse_pairs
@@ -141,6 +142,24 @@ def test_help_explains_outputs_and_gives_an_example() -> None:
         "start_timestamp_ms",
     ):
         assert word in result.stdout
+
+
+def test_every_default_minimum_overlap_is_the_training_samples_one() -> None:
+    import inspect
+
+    from idenet_infer import tag_pairs
+    from idenet_infer.dataset_tagging import tag_dataset
+    from idenet_infer.pairs import MIN_OVERLAP_S
+    from idenet_train.labels import LabelConfig
+
+    defaults = {
+        "idenet-tag --min-overlap": inspect.signature(idenet_cli.tag.tag).parameters["min_overlap"].default,
+        "tag_pairs": inspect.signature(tag_pairs).parameters["min_overlap_s"].default,
+        "Tagger.tag": inspect.signature(Tagger.tag).parameters["min_overlap_s"].default,
+        "tag_dataset": inspect.signature(tag_dataset).parameters["min_overlap_s"].default,
+        "LabelConfig": LabelConfig().min_overlap_s,
+    }
+    assert defaults == dict.fromkeys(defaults, MIN_OVERLAP_S)
 
 
 def test_help_shows_flags_as_flags_and_value_options_with_their_type() -> None:
