@@ -83,11 +83,7 @@ def agreement(reference: list[TagResults], other: list[TagResults]) -> Agreement
             if a.window is None or b.window is None:
                 ious.append(0.0)
                 continue
-            lo = max(a.window.start_frame, b.window.start_frame)
-            hi = min(a.window.end_frame, b.window.end_frame)
-            inter = max(0, hi - lo + 1)
-            union = (a.window.end_frame - a.window.start_frame + 1) + (b.window.end_frame - b.window.start_frame + 1)
-            ious.append(inter / (union - inter))
+            ious.append(a.window.iou(b.window))
             both = [(s, t) for s, t in zip(a.types, b.types, strict=True) if s is not None and t is not None]
             type_frames += len(both)
             type_same += sum(s == t for s, t in both)

@@ -56,6 +56,19 @@ class Window:
     def duration_s(self) -> float:
         return (self.end_timestamp_ms - self.start_timestamp_ms) / 1000.0
 
+    def iou(self, other: Window) -> float:
+        """Intersection over union of the two windows' frames (the paper's *when* score, IoU > 0.6)."""
+        return window_iou((self.start_frame, self.end_frame), (other.start_frame, other.end_frame))
+
+
+def window_iou(a: tuple[int, int], b: tuple[int, int]) -> float:
+    """IoU of two inclusive (start, end) windows of steps or frames; 0 when either is empty (start -1)."""
+    if a[0] < 0 or b[0] < 0:
+        return 0.0
+    inter = min(a[1], b[1]) - max(a[0], b[0]) + 1
+    union = max(a[1], b[1]) - min(a[0], b[0]) + 1
+    return max(inter, 0) / union
+
 
 @dataclass(frozen=True)
 class PairResult:

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from idenet_infer.results import longest_run as sdk_longest_run
+from idenet_infer.results import window_iou
 from idenet_train.batching import lengths_of, make_batch, sequential_batches
 from idenet_train.dataset import balanced_index, ragged_rows
 from idenet_train.labels import NOT_SURE, RULE_BOTH, RULE_STOP, RULE_TTC
@@ -94,15 +95,6 @@ def longest_run(active: np.ndarray) -> tuple[int, int]:
     return sdk_longest_run(active) or (-1, -1)
 
 
-def iou(a: tuple[int, int], b: tuple[int, int]) -> float:
-    """IoU of two inclusive step windows; 0 when either is empty (start -1)."""
-    if a[0] < 0 or b[0] < 0:
-        return 0.0
-    inter = min(a[1], b[1]) - max(a[0], b[0]) + 1
-    union = max(a[1], b[1]) - min(a[0], b[0]) + 1
-    return max(inter, 0) / union
-
-
 def predicted_windows(preds: Predictions, cut: float = 0.5) -> list[tuple[int, int]]:
     return [longest_run(preds.p_when[preds.steps(i)] > cut) for i in range(len(preds.p_whether))]
 
@@ -110,7 +102,7 @@ def predicted_windows(preds: Predictions, cut: float = 0.5) -> list[tuple[int, i
 def positive_ious(samples, windows: list[tuple[int, int]]) -> np.ndarray:
     """IoU of each positive pair's predicted window with its labelled one (pairs with a labelled window)."""
     positives = np.flatnonzero((samples.whether == 1) & (samples.when_start >= 0))
-    return np.array([iou(windows[i], (int(samples.when_start[i]), int(samples.when_end[i]))) for i in positives])
+    return np.array([window_iou(windows[i], (int(samples.when_start[i]), int(samples.when_end[i]))) for i in positives])
 
 
 def window_steps(preds: Predictions, windows: list[tuple[int, int]]) -> np.ndarray:

@@ -15,7 +15,6 @@ from idenet_train.dataset import save_samples
 from idenet_train.evaluate import (
     Predictions,
     fit_when_offset,
-    iou,
     longest_run,
     name_types,
     type_metrics,
@@ -30,9 +29,13 @@ def test_longest_run_picks_the_longest_block_above_threshold():
 
 
 def test_iou_of_inclusive_windows():
-    assert iou((0, 9), (5, 14)) == pytest.approx(5 / 15)
-    assert iou((2, 3), (2, 3)) == 1.0
-    assert iou((-1, -1), (2, 3)) == 0.0
+    from idenet_infer.results import Window, window_iou
+
+    assert window_iou((0, 9), (5, 14)) == pytest.approx(5 / 15)
+    assert window_iou((2, 3), (2, 3)) == 1.0
+    assert window_iou((-1, -1), (2, 3)) == 0.0
+    assert window_iou((0, 3), (5, 9)) == 0.0  # apart
+    assert Window(10, 19, 1000, 1900).iou(Window(15, 24, 1500, 2400)) == pytest.approx(5 / 15)
 
 
 def _preds(p_whether, p_when_rows, p_what_rows):
