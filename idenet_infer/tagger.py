@@ -308,12 +308,31 @@ def tag_pairs(
 ) -> TagResults:
     """Tag vehicle pairs of a recording: whether, when and what they interact.
 
-    ``tracks``: a :class:`Tracks` from :func:`load_tracks`, a track file path, or any mapping of
-    INTERACTION column names to arrays (a pandas DataFrame works; pandas is not imported here).
-    ``pairs``: ``None`` for every co-present vehicle pair sharing at least ``min_overlap_s`` seconds,
-    pruned by proximity (see the module docstring); or ``(track_id_1, track_id_2)`` tuples; or a
-    :class:`Pairs`. ``model``: a model path, a :class:`Tagger`, or ``None`` for the shipped model.
     Sessions are cached per (model, threads, batch_size), so repeated calls do not reload the model.
+
+    Args:
+        tracks: a :class:`Tracks` from :func:`load_tracks`, a track file path, or any mapping of
+            INTERACTION column names to arrays (a pandas DataFrame works; pandas is not imported here).
+        pairs: ``None`` for every co-present vehicle pair sharing at least ``min_overlap_s`` seconds,
+            pruned by proximity (see the module docstring); or ``(track_id_1, track_id_2)`` tuples; or a
+            :class:`Pairs`.
+        model: a model path, a :class:`Tagger`, or ``None`` for the shipped model.
+        threads: onnxruntime's intra-op threads (1 to :data:`MAX_THREADS`).
+        batch_size: pairs per network call.
+        min_overlap_s: the shortest common time of a pair, in seconds (:data:`~idenet_infer.pairs.MIN_OVERLAP_S`).
+
+    Returns:
+        :class:`TagResults`: one :class:`PairResult` per pair (``.interacting`` the positive ones,
+        ``.to_rows()`` the events table), in pair order.
+
+    Raises:
+        TrackFileError: ``tracks`` is a path to a malformed track file.
+        ModelError: the model cannot be read or is not an IDE-Net graph this SDK can run.
+        IdenetError: a bad option value, or a ``pairs`` entry naming an unknown track.
+
+    Example:
+        >>> results = tag_pairs("vehicle_tracks_000.csv.gz")  # doctest: +SKIP
+        >>> [(p.track_id_1, p.track_id_2, p.window) for p in results.interacting]  # doctest: +SKIP
     """
     tagger = (
         model
