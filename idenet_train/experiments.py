@@ -284,12 +284,15 @@ def _extra_inputs(model: dict) -> str:
 
 
 def render(r: dict) -> str:
-    """The report: header with command/budget/wall time, then the four tables with the paper's numbers."""
-    S = r["scenarios"]
-    b = r["budget"]
-    m = r["base_config"]["model"]
+    """The report: header with command/budget/wall time, then the five tables with the paper's numbers."""
+    parts = (_header, _st_block_table, _preprocessing_tables, _multitask_table, _types_table, _inputs_table)
+    return "\n".join(line for part in parts for line in part(r)) + "\n"
+
+
+def _header(r: dict) -> list[str]:
+    b, m = r["budget"], r["base_config"]["model"]
     tested = "the whole test split" if b["max_test"] is None else f"at most {b['max_test']} test pairs"
-    lines = [
+    return [
         "# IDE-Net experiments: our reproduction beside the paper",
         "",
         f"Command: `{r['command']}`",
@@ -313,6 +316,12 @@ def render(r: dict) -> str:
         "Cells are **when IoU@0.6 acc / whether acc** (predicted window = longest run of steps with "
         "p_when > 0.5; whether = p_whether > 0.5, on labelled pairs). Paper values beside ours.",
         "",
+    ]
+
+
+def _st_block_table(r: dict) -> list[str]:
+    S = r["scenarios"]
+    lines = [
         "## 1. ST-Block comparison",
         "",
         "| Block | Setting | " + " | ".join(f"{short_name(s)} ours | {short_name(s)} paper" for s in S) + " |",
@@ -326,32 +335,29 @@ def render(r: dict) -> str:
                 paper = PAPER_ST_BLOCK[v][setting][k] if k is not None else None
                 cells += [_pair(r["grid"][v][s][setting]), _paper_pair(paper)]
             lines.append(f"| {v} | {setting} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _preprocessing_tables(r: dict) -> list[str]:
     cols = (*ABLATIONS, "ours")
-    lines += [
-        "",
-        "## 2. Preprocessing ablation",
-        "",
-        "On FT, mixed block (ours / paper):",
-        "",
-        "| Setting | " + " | ".join(ABLATION_TITLES[c] for c in cols) + " |",
-        "|---|" + "---|" * len(cols),
-    ]
+    head = "| " + " | ".join(ABLATION_TITLES[c] for c in cols) + " |"
+    lines = ["", "## 2. Preprocessing ablation", "", "On FT, mixed block (ours / paper):", ""]
+    lines += ["| Setting " + head, "|---|" + "---|" * len(cols)]
     for setting in SETTINGS:
         row = r["ablation_ft"][setting]
         cells = [f"{_pair(row[c])} ({_paper_pair(PAPER_ABLATION_FT_MIXED[setting][i])})" for i, c in enumerate(cols)]
         lines.append(f"| {setting} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "On all scenarios (ours / paper):",
-        "",
-        "| Block | " + " | ".join(ABLATION_TITLES[c] for c in cols) + " |",
-        "|---|" + "---|" * len(cols),
-    ]
+    lines += ["", "On all scenarios (ours / paper):", "", "| Block " + head, "|---|" + "---|" * len(cols)]
     for v in VARIANTS:
         row = r["ablation_all"][v]
         cells = [f"{_pair(row[c])} ({_paper_pair(PAPER_ABLATION_ALL[v][i])})" for i, c in enumerate(cols)]
         lines.append(f"| {v} | " + " | ".join(cells) + " |")
-    lines += [
+    return lines
+
+
+def _multitask_table(r: dict) -> list[str]:
+    epochs = r["budget"]["epochs"]
+    lines = [
         "",
         "## 3. Multi-task ablation (all scenarios, mixed)",
         "",
@@ -364,12 +370,17 @@ def render(r: dict) -> str:
         t, p = r["tasks"][task], PAPER_TASKS[task]
         when = "-" if task == "whether only" else _f(t["when_iou_acc"])
         lines.append(
-            f"| {task} | {_f(t['whether_acc'])} | {when} | {t['best_epoch']} of {b['epochs']} | "
+            f"| {task} | {_f(t['whether_acc'])} | {when} | {t['best_epoch']} of {epochs} | "
             f"{_f(p[0])} / {_f(p[1])} / {p[2]} |"
         )
+    return lines
+
+
+def _types_table(r: dict) -> list[str]:
     ty = r["types"]
     names = list(ty["train"])
-    lines += [
+    paper = dict(zip(("Noticing", "Yielding", "Caution"), zip(*PAPER_TYPE_SHARES.values(), strict=True), strict=True))
+    return [
         "",
         "## 4. Types: shares over predicted-window steps and confidence (all scenarios, mixed)",
         "",
@@ -378,30 +389,29 @@ def render(r: dict) -> str:
         "",
         "| | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),
-    ]
-    lines.append("| Train | " + " | ".join(_f(ty["train"][n]) for n in names) + " |")
-    lines.append("| Test | " + " | ".join(_f(ty["test"][n]) for n in names) + " |")
-    paper = dict(zip(("Noticing", "Yielding", "Caution"), zip(*PAPER_TYPE_SHARES.values(), strict=True), strict=True))
-    lines.append(
+        "| Train | " + " | ".join(_f(ty["train"][n]) for n in names) + " |",
+        "| Test | " + " | ".join(_f(ty["test"][n]) for n in names) + " |",
         "| Paper train / test | "
         + " | ".join(f"{paper[n][0]:.3f} / {paper[n][1]:.3f}" if n in paper else "n/a" for n in names)
-        + " |"
-    )
-    lines += [
+        + " |",
         "",
         f"Window steps with top type probability > 0.9: {_f(ty['confident_share'])} (paper: > 0.995). "
         f"Per-step type agreement under two random rotations: {_f(ty['rotation_agreement'])}.",
+    ]
+
+
+def _inputs_table(r: dict) -> list[str]:
+    epochs = r["budget"]["epochs"]
+    lines = [
         "",
         "## 5. Input ablation (all scenarios, mixed)",
         "",
-        f"The base model's inputs beyond the paper's{_extra_inputs(m) or ': none'}; each row turns some off.",
+        f"The base model's inputs beyond the paper's{_extra_inputs(r['base_config']['model']) or ': none'}; "
+        "each row turns some off.",
         "",
         "| Inputs | Whether acc | When acc | Best epoch |",
         "|---|---|---|---|",
     ]
     for name, t in r["inputs"].items():
-        lines.append(
-            f"| {name} | {_f(t['whether_acc'])} | {_f(t['when_iou_acc'])} | {t['best_epoch']} of {b['epochs']} |"
-        )
-    lines.append("")
-    return "\n".join(lines)
+        lines.append(f"| {name} | {_f(t['whether_acc'])} | {_f(t['when_iou_acc'])} | {t['best_epoch']} of {epochs} |")
+    return lines

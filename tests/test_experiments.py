@@ -54,3 +54,15 @@ def test_experiments_write_every_table_with_paper_numbers(tmp_path):
     # 3 blocks x 2 scenarios x 3 settings + 9 FT ablations + 12 all-scenario runs + 3 task + 4 input ablations
     assert len(results["runs"]) == 18 + 9 + 12 + 3 + 4
     assert json.loads(out.with_suffix(".json").read_text())["budget"]["epochs"] == 1
+
+
+def test_the_committed_report_opens_with_what_render_makes_of_its_json():
+    """docs/RESULTS.md's generated part (the hand-written sections follow it) is the render of docs/RESULTS.json."""
+    from pathlib import Path
+
+    from idenet_train.experiments import render
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    generated = render(json.loads((docs / "RESULTS.json").read_text()))
+    assert generated.startswith("# IDE-Net experiments") and "## 5. Input ablation" in generated
+    assert (docs / "RESULTS.md").read_text().startswith(generated)
