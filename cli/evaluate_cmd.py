@@ -88,6 +88,8 @@ def evaluate(
         typer.echo(table)
         typer.echo(format_extras(result["baselines"]["network"]))
         if results is not None:
+            from idenet_infer.files import write_results_section
+
             command = "idenet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
             text = f"Baselines and the network, every pair of the {split} recordings (`{command}`):\n\n{table}"
             write_results_section(results, f"baselines-{split}", text)
@@ -223,24 +225,6 @@ def baseline_markdown(table: dict, split: str) -> str:
             f"{', '.join(map(_short, fit['scenarios']))}: F1 {_f(fit['f1'])} there."
         )
     return "\n".join(lines)
-
-
-def write_results_section(path: Path, name: str, text: str) -> None:
-    """Put ``text`` between the markers ``<!-- name:begin -->`` and ``<!-- name:end -->`` of the markdown file
-    ``path`` (replacing what they held; appended with the markers where they are absent; the file is created
-    when missing), so that a rerun updates its own section and leaves the rest of the file alone."""
-    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
-    old = path.read_text() if path.is_file() else ""
-    block = f"{begin}\n{text.rstrip()}\n{end}"
-    if begin in old and end in old and old.index(begin) < old.index(end):
-        new = old[: old.index(begin)] + block + old[old.index(end) + len(end) :]
-    else:
-        new = old.rstrip() + ("\n\n" if old.strip() else "") + block + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    from idenet_infer.files import atomic_write
-
-    with atomic_write(path, "w") as fh:
-        fh.write(new)
 
 
 def _short(scenario: str) -> str:

@@ -18,9 +18,14 @@ DEFAULT_WORK = Path("runs/experiments")
 
 def experiments(
     data: CacheOption = DEFAULT_CACHE,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Markdown report (raw numbers beside it as .json).")] = (
-        DEFAULT_OUT
-    ),
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Markdown report: its experiments section is (re)written, the rest kept; numbers beside it as .json.",
+        ),
+    ] = DEFAULT_OUT,
     epochs: Annotated[int, typer.Option("--epochs", min=1, help="Epochs per run.")] = 3,
     max_train: Annotated[
         int, typer.Option("--max-train", min=1, help="Training pairs per run (seeded subsample).")

@@ -1,4 +1,5 @@
-"""Atomic, durable file writes: the one helper every writer of IDE-Net uses.
+"""Atomic, durable file writes: the one helper every writer of IDE-Net uses (and the one way a command
+updates its own section of a shared markdown report, :func:`write_results_section`).
 
 :func:`atomic_write` yields a file object on a temporary file beside the target (unique name, so two
 processes never share one), and on success flushes it, ``fsync``\\ s it, moves it over the target with
@@ -76,3 +77,20 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
         return os.path.samefile(a, b)
     except OSError:  # one of them does not exist (yet)
         return False
+
+
+def write_results_section(path: str | os.PathLike, name: str, text: str) -> None:
+    """Put ``text`` between the markers ``<!-- name:begin -->`` and ``<!-- name:end -->`` of the markdown file
+    ``path`` (replacing what they held; appended with the markers where they are absent; the file is created
+    when missing), so that a rerun updates its own section and leaves the rest of the file alone."""
+    path = Path(path)
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    old = path.read_text() if path.is_file() else ""
+    block = f"{begin}\n{text.rstrip()}\n{end}"
+    if begin in old and end in old and old.index(begin) < old.index(end):
+        new = old[: old.index(begin)] + block + old[old.index(end) + len(end) :]
+    else:
+        new = old.rstrip() + ("\n\n" if old.strip() else "") + block + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_write(path, "w") as fh:
+        fh.write(new)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from idenet_infer.files import atomic_write, write_results_section
 from idenet_infer.layout import short_name
 from idenet_train.dataset import Samples, load_samples
 from idenet_train.evaluate import evaluate, named_shares
@@ -259,9 +260,9 @@ def run_experiments(
         "runs": runner.runs,
         "counts": {s: {k: len(v) for k, v in runner.data[s].items()} for s in S},
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(render(results))
-    out.with_suffix(".json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+    write_results_section(out, "experiments", render(results))  # the file's other sections stay
+    with atomic_write(out.with_suffix(".json"), "w") as fh:
+        fh.write(json.dumps(results, indent=1, default=float) + "\n")
     return results
 
 

@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 import pytest
-from idenet_cli.evaluate_cmd import write_results_section
 from idenet_cli.main import _register, app
 from typer.testing import CliRunner
 
+from idenet_infer.files import write_results_section
 from idenet_infer.tracks import tracks_from_columns
 from idenet_train.baselines import (
     Decisions,

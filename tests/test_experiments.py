@@ -11,7 +11,7 @@ from idenet_train.train import TrainConfig
 from tests.synthetic_samples import make_samples
 
 
-def test_experiments_write_every_table_with_paper_numbers(tmp_path):
+def test_experiments_write_every_table_with_paper_numbers_into_their_own_section(tmp_path):
     cache = tmp_path / "labels"
     for scenario, seed in (("DR_USA_Roundabout_FT", 0), ("DR_USA_Intersection_MA", 10)):
         for k, recording in enumerate(("vehicle_tracks_000", "vehicle_tracks_001", "vehicle_tracks_002")):
@@ -22,6 +22,7 @@ def test_experiments_write_every_table_with_paper_numbers(tmp_path):
     model = ModelConfig(hidden=8, heads=2, blocks=1, relative_features=True, path_features=True, window_features=True)
     base = TrainConfig(model=model, batch_size=8, max_len=None)
     out = tmp_path / "RESULTS.md"
+    out.write_text("## A section of another command\n\nkeep me\n")
     results = run_experiments(
         cache,
         out,
@@ -32,6 +33,7 @@ def test_experiments_write_every_table_with_paper_numbers(tmp_path):
         base=base,
     )
     text = out.read_text()
+    assert text.startswith("## A section of another command\n\nkeep me\n\n<!-- experiments:begin -->\n# IDE-Net")
     for heading in (
         "## 1. ST-Block comparison",
         "## 2. Preprocessing ablation",
@@ -57,7 +59,8 @@ def test_experiments_write_every_table_with_paper_numbers(tmp_path):
 
 
 def test_the_committed_report_opens_with_what_render_makes_of_its_json():
-    """docs/RESULTS.md's generated part (the hand-written sections follow it) is the render of docs/RESULTS.json."""
+    """docs/RESULTS.md's experiments section (the hand-written and other commands' sections follow it) is
+    the render of docs/RESULTS.json."""
     from pathlib import Path
 
     from idenet_train.experiments import render
@@ -65,4 +68,6 @@ def test_the_committed_report_opens_with_what_render_makes_of_its_json():
     docs = Path(__file__).resolve().parents[1] / "docs"
     generated = render(json.loads((docs / "RESULTS.json").read_text()))
     assert generated.startswith("# IDE-Net experiments") and "## 5. Input ablation" in generated
-    assert (docs / "RESULTS.md").read_text().startswith(generated)
+    report = (docs / "RESULTS.md").read_text()
+    assert report.startswith(f"<!-- experiments:begin -->\n{generated.rstrip()}\n<!-- experiments:end -->\n")
+    assert "## Baselines on every pair" in report  # the sections a rerun of `idenet experiments` keeps

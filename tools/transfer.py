@@ -42,10 +42,9 @@ from idenet_cli.evaluate_cmd import (  # noqa: E402
     baseline_markdown,
     markdown_head,
     markdown_row,
-    write_results_section,
 )
 
-from idenet_infer.files import atomic_write  # noqa: E402
+from idenet_infer.files import atomic_write, write_results_section  # noqa: E402
 from idenet_infer.layout import short_name  # noqa: E402
 from idenet_train.baselines import StandstillParams  # noqa: E402
 from idenet_train.cache import DataError, resolve_cache, resolve_scenarios  # noqa: E402
