@@ -47,7 +47,18 @@ def track_frame_ranges(tracks: Tracks) -> tuple[np.ndarray, np.ndarray]:
 
 
 def co_present_pairs(tracks: Tracks, min_overlap_frames: int = 10) -> Pairs:
-    """Every vehicle pair (a < b in track order) sharing at least ``min_overlap_frames`` frames."""
+    """Every vehicle pair of a recording that shares enough frames: what the network tags by default.
+
+    Args:
+        tracks: the recording.
+        min_overlap_frames: the least common frames of a pair (at least 1).
+
+    Returns:
+        :class:`Pairs` (row indices of both tracks, a < b in track order, first common frame, frame count).
+
+    Example:
+        >>> pairs = co_present_pairs(load_tracks("vehicle_tracks_000.csv.gz"), 10)  # doctest: +SKIP
+    """
     first, last = track_frame_ranges(tracks)
     vehicles = np.flatnonzero(tracks.is_vehicle)
     f, l_ = first[vehicles], last[vehicles]
@@ -59,7 +70,22 @@ def co_present_pairs(tracks: Tracks, min_overlap_frames: int = 10) -> Pairs:
 
 
 def pairs_by_ids(tracks: Tracks, wanted: list[tuple[str, str]], min_overlap_frames: int = 1) -> Pairs:
-    """The pairs named by track id; raises :class:`IdenetError` naming an unknown or disjoint pair."""
+    """The pairs named by track id, in the order given.
+
+    Args:
+        tracks: the recording.
+        wanted: ``(track_id_1, track_id_2)`` tuples, as the ids read from the file (strings).
+        min_overlap_frames: the least common frames a named pair must share.
+
+    Returns:
+        :class:`Pairs`, one per tuple.
+
+    Raises:
+        IdenetError: a track id is not in the recording, or the two tracks share too few frames.
+
+    Example:
+        >>> pairs = pairs_by_ids(tracks, [("12", "15"), ("3", "9")])  # doctest: +SKIP
+    """
     position = {tid: i for i, tid in enumerate(tracks.ids)}
     first, last = track_frame_ranges(tracks)
     a, b, f0, nf = [], [], [], []

@@ -53,7 +53,23 @@ Progress = Callable[[int, int], None]
 
 
 class Tagger:
-    """One onnxruntime session of an IDE-Net model and the decoding of its outputs."""
+    """One onnxruntime session of an IDE-Net model and the decoding of its outputs: load once, tag many
+    recordings (thread-safe; :func:`tag_pairs` keeps a few of these cached).
+
+    Args:
+        model: an exported IDE-Net ``.onnx``; ``None`` for the shipped model.
+        threads: onnxruntime's intra-op threads, 1 to :data:`MAX_THREADS`.
+        batch_size: pairs per network call.
+        max_batch_steps: padded steps per network call (long pairs go in smaller batches).
+
+    Raises:
+        ModelError: the file is missing, unreadable, or not an IDE-Net graph this SDK can run.
+        IdenetError: a bad ``threads``, ``batch_size`` or ``max_batch_steps``.
+
+    Example:
+        >>> tagger = Tagger(threads=2)  # doctest: +SKIP
+        >>> results = tagger.tag("vehicle_tracks_000.csv.gz", pairs=[("12", "15")])  # doctest: +SKIP
+    """
 
     def __init__(
         self,
