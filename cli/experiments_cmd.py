@@ -47,6 +47,7 @@ def experiments(
 
     with user_errors():
         cache = resolve_cache(data)
+        check_report(out)
     command = "idenet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     results = run_experiments(
         cache,
@@ -57,6 +58,18 @@ def experiments(
         log=lambda msg: typer.echo(msg, err=True),
     )
     typer.echo(f"{len(results['runs'])} runs in {results['wall_seconds'] / 60:.1f} min -> {out}")
+
+
+def check_report(out: Path) -> None:
+    """``--out`` can take the report, found out before hours of runs: not a folder, and, where it exists, a
+    UTF-8 text file (its other sections are kept)."""
+    if out.is_dir():
+        raise ValueError(f"--out {out}: is a folder; give a markdown file such as {out / 'RESULTS.md'}")
+    if out.exists():
+        try:
+            out.read_text()
+        except UnicodeDecodeError:
+            raise ValueError(f"--out {out}: not a UTF-8 text file; give a markdown report") from None
 
 
 def register(app: typer.Typer) -> None:

@@ -159,7 +159,7 @@ def _options(
         frames=frames,
         model=model,
         threads=threads,
-        pairs=parse_pairs(pairs) if pairs else None,
+        pairs=[] if pairs else None,  # given or not, for the checks; parsed after them (their messages first)
         min_overlap_s=min_overlap,
         plot=plot,
         map_path=map_path,
@@ -174,7 +174,7 @@ def _options(
         for path, option in ((out, "--out"), (frames, "--frames")):
             if path is not None:
                 check_not_input(path, option, [recording, model, map_path])
-    return options
+    return replace(options, pairs=parse_pairs(pairs)) if pairs else options
 
 
 def _with_reader_options(options: TagOptions, agent_types: str | None, list_what: str | None) -> TagOptions:

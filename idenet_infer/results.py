@@ -62,9 +62,8 @@ class Window:
 
 
 def window_iou(a: tuple[int, int], b: tuple[int, int]) -> float:
-    """IoU of two inclusive (start, end) windows of steps or frames; 0 when either is empty (start -1)."""
-    if a[0] < 0 or b[0] < 0:
-        return 0.0
+    """IoU of two inclusive (start, end) windows of steps or frames, any sign. The step windows' "no window",
+    (-1, -1), overlaps no window of steps (IoU 0)."""
     inter = min(a[1], b[1]) - max(a[0], b[0]) + 1
     union = max(a[1], b[1]) - min(a[0], b[0]) + 1
     return max(inter, 0) / union

@@ -1,4 +1,4 @@
-"""The paper's experiments under a small CPU budget, written as one Markdown report.
+"""The paper's experiments under a small CPU budget, written as one section of a Markdown report.
 
 1. ST-Block comparison: {lstm, transformer, mixed} x {Single, Transfer, Finetune} x scenarios;
 2. preprocessing ablation (zscore, no random rotation, no coordinate invariance): on FT for the three
@@ -182,7 +182,9 @@ def run_experiments(
     log: Callable[[str], None] = print,
     base: TrainConfig | None = None,
 ) -> dict:
-    """Run everything, write the Markdown report to ``out`` (and the raw numbers beside it as JSON).
+    """Run everything, write the raw numbers beside ``out`` as JSON, then the report into its section of
+    ``out`` (between ``<!-- experiments:begin -->`` and ``<!-- experiments:end -->``; the rest of the file
+    is kept, and a file without those markers gets the section appended).
 
     ``base`` is the configuration every run starts from (default: the ``small`` preset).
     """
@@ -260,9 +262,9 @@ def run_experiments(
         "runs": runner.runs,
         "counts": {s: {k: len(v) for k, v in runner.data[s].items()} for s in S},
     }
-    write_results_section(out, "experiments", render(results))  # the file's other sections stay
-    with atomic_write(out.with_suffix(".json"), "w") as fh:
+    with atomic_write(out.with_suffix(".json"), "w") as fh:  # first: the numbers survive a report that fails
         fh.write(json.dumps(results, indent=1, default=float) + "\n")
+    write_results_section(out, "experiments", render(results))
     return results
 
 

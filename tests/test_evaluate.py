@@ -36,6 +36,7 @@ def test_iou_of_inclusive_windows():
     assert window_iou((-1, -1), (2, 3)) == 0.0
     assert window_iou((0, 3), (5, 9)) == 0.0  # apart
     assert Window(10, 19, 1000, 1900).iou(Window(15, 24, 1500, 2400)) == pytest.approx(5 / 15)
+    assert Window(-20, -11, -2000, -1100).iou(Window(-15, -6, -1500, -600)) == pytest.approx(5 / 15)  # any frame ids
 
 
 def _preds(p_whether, p_when_rows, p_what_rows):

@@ -71,3 +71,19 @@ def test_the_committed_report_opens_with_what_render_makes_of_its_json():
     report = (docs / "RESULTS.md").read_text()
     assert report.startswith(f"<!-- experiments:begin -->\n{generated.rstrip()}\n<!-- experiments:end -->\n")
     assert "## Baselines on every pair" in report  # the sections a rerun of `idenet experiments` keeps
+
+
+def test_an_out_that_cannot_take_the_report_is_refused_before_any_run(tmp_path):
+    from idenet_cli.main import _register, app
+    from typer.testing import CliRunner
+
+    cache = tmp_path / "labels"
+    save_samples(make_samples(4, seed=0, scenario="DR_USA_Roundabout_FT"), cache / "DR_USA_Roundabout_FT" / "a.npz")
+    binary = tmp_path / "report.md"
+    binary.write_bytes(b"\xff\xfe\x00 not text")
+    _register()
+    for out, message in ((tmp_path, "is a folder"), (binary, "not a UTF-8 text file")):
+        args = ["experiments", "--data", str(cache), "--out", str(out), "--work", str(tmp_path / "work")]
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 1 and message in result.output and "Traceback" not in result.output
+        assert not (tmp_path / "work").exists()
