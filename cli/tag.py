@@ -1,6 +1,7 @@
 """``idenet-tag``: tag every vehicle pair of a recording with the shipped IDE-Net model.
 
-The command is a thin shell over :mod:`idenet_infer`: check the options (before any slow work), then
+The command is a thin shell over :mod:`idenet_infer`: check the options (before any slow work,
+:mod:`idenet_cli.tag_options`), then
 either tag one file (:func:`_tag_recording`: load the model once, load, tag, write, plot, summarise) or
 hand a folder to :func:`idenet_infer.dataset_tagging.tag_dataset` (:func:`_tag_folder`), which owns the
 parallelism, resume and per-recording failures, so the command only adds the progress bar and summary.
@@ -15,13 +16,13 @@ never a traceback.
 from __future__ import annotations
 
 import functools
-import math
 import warnings
-from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
+
+from .tag_options import TagOptions, build_options, with_reader_options
 
 if TYPE_CHECKING:  # imported where they are used: --help needs none of them (module docstring)
     from rich.console import Console
@@ -91,159 +92,6 @@ def _stdout() -> Console:
 
 def _stderr() -> Console:
     return _console(True)
-
-
-@dataclass(frozen=True, kw_only=True)
-class TagOptions:
-    """The command line of one ``idenet-tag`` run, validated by ``_options`` before anything is read."""
-
-    recording: Path
-    out: Path | None
-    frames: Path | None
-    model: Path | None
-    threads: int
-    pairs: list[tuple[str, str]] | None
-    min_overlap_s: float
-    plot: Path | None
-    map_path: Path | None
-    gif: bool
-    workers: int
-    ray: str | None
-    agent_types: tuple[str, ...] = ()
-    list_what: str | None = None
-
-
-def parse_pairs(text: str) -> list[tuple[str, str]]:
-    """``"12-15,3-9"`` -> ``[("12", "15"), ("3", "9")]``; raises ``ValueError`` naming the bad item."""
-    pairs = []
-    for item in text.split(","):
-        a, sep, b = item.strip().partition("-")
-        if not sep or not a.strip() or not b.strip() or "-" in b:
-            raise ValueError(f"--pairs: {item.strip()!r} is not TRACK_ID-TRACK_ID (e.g. 12-15,3-9)")
-        if a.strip() == b.strip():
-            raise ValueError(f"--pairs: {item.strip()!r} pairs a track with itself")
-        pairs.append((a.strip(), b.strip()))
-    return pairs
-
-
-def _options(
-    recording: Path,
-    out: Path | None,
-    frames: Path | None,
-    model: Path | None,
-    threads: int,
-    pairs: str | None,
-    min_overlap: float,
-    plot: Path | None = None,
-    map_path: Path | None = None,
-    gif: bool = False,
-    workers: int = 1,
-    ray: str | None = None,
-) -> TagOptions:
-    """Validate everything that can be checked without reading the recording (or tagging a folder)."""
-    from idenet_infer.tagger import MAX_THREADS
-
-    from .tag_output import check_not_input
-
-    if not recording.exists():
-        raise ValueError(f"{recording}: no such file")
-    if not 1 <= threads <= MAX_THREADS:
-        raise ValueError(f"--threads must be from 1 to {MAX_THREADS}, got {threads}")
-    if not 0 <= min_overlap < math.inf:  # also rejects NaN
-        raise ValueError(f"--min-overlap must be a finite number of seconds >= 0, got {min_overlap}")
-    if pairs is not None and not pairs.strip():
-        raise ValueError("--pairs is empty; give ID1-ID2[,ID1-ID2...] (e.g. 12-15,3-9), or drop it to tag every pair")
-    options = TagOptions(
-        recording=recording,
-        out=out,
-        frames=frames,
-        model=model,
-        threads=threads,
-        pairs=[] if pairs else None,  # given or not, for the checks; parsed after them (their messages first)
-        min_overlap_s=min_overlap,
-        plot=plot,
-        map_path=map_path,
-        gif=gif,
-        workers=workers,
-        ray=ray,
-    )
-    if recording.is_dir():
-        _check_folder(options)
-    else:
-        _check_file(options)
-        for path, option in ((out, "--out"), (frames, "--frames")):
-            if path is not None:
-                check_not_input(path, option, [recording, model, map_path])
-    return replace(options, pairs=parse_pairs(pairs)) if pairs else options
-
-
-def _with_reader_options(options: TagOptions, agent_types: str | None, list_what: str | None) -> TagOptions:
-    """``--agent-types`` and ``--list``, checked before any reading."""
-    if list_what is not None and list_what not in ("tracks", "pairs"):
-        raise ValueError(f"--list must be tracks or pairs, got {list_what!r}")
-    if list_what is not None and (options.recording.is_dir() or options.out or options.frames or options.plot):
-        raise ValueError("--list prints one recording's tracks or pairs; drop --out, --frames and --plot")
-    types = tuple(t.strip() for t in (agent_types or "").split(",") if t.strip())
-    if agent_types is not None and not types:
-        raise ValueError("--agent-types needs agent type names, e.g. passenger_car,lorry")
-    return replace(options, agent_types=types, list_what=list_what)
-
-
-def _check_file(options: TagOptions) -> None:
-    """The single-file outputs are writable and the plotting extra is there, so no tagging is wasted."""
-    from .tag_output import check_writable
-
-    out, frames, plot, map_path = options.out, options.frames, options.plot, options.map_path
-    if options.workers != 1 or options.ray is not None:
-        raise ValueError("--workers and --ray tag a folder of recordings; give a folder, or drop them")
-    if out is not None:
-        check_writable(out, "--out")
-    if frames is not None:
-        check_writable(frames, "--frames", (".csv",))
-    if out is not None and frames is not None and out.resolve() == frames.resolve():
-        raise ValueError("--out and --frames name the same file")
-    if plot is None:
-        if map_path is not None or options.gif:
-            raise ValueError("--map and --gif belong to --plot DIR; add --plot")
-        return
-    if plot.exists() and not plot.is_dir():
-        raise ValueError(f"--plot {plot}: is a file, not a folder")
-    if not plot.parent.is_dir():
-        raise ValueError(f"--plot {plot}: folder {plot.parent} does not exist")
-    if map_path is not None and not map_path.is_file():
-        raise ValueError(f"--map {map_path}: no such map file")
-    try:
-        from idenet_viz.style import require_matplotlib
-
-        require_matplotlib()
-    except ImportError as err:  # the message is the install hint
-        raise ValueError(str(err)) from None
-
-
-def _check_folder(options: TagOptions) -> None:
-    """A folder goes to ``tag_dataset``, which writes one events table and nothing per recording."""
-    from .tag_output import check_not_input, check_writable
-
-    folder, out, workers, ray = options.recording, options.out, options.workers, options.ray
-    if out is None:
-        raise ValueError(f"{folder}: is a folder; tagging a folder needs --out events.csv (or .parquet)")
-    single_file = {
-        "--frames": options.frames is not None,
-        "--pairs": options.pairs is not None,
-        "--plot": options.plot is not None,
-        "--map": options.map_path is not None,
-        "--gif": options.gif,
-    }
-    refused = [name for name, given in single_file.items() if given]
-    if refused:
-        raise ValueError(f"{', '.join(refused)}: single-file options; give one track file, not the folder {folder}")
-    check_writable(out, "--out", (".csv", ".json", ".parquet"))
-    if workers < 1:
-        raise ValueError(f"--workers must be at least 1, got {workers}")
-    if options.model is not None:
-        check_not_input(out, "--out", [options.model])
-    if ray is not None and (not ray.strip() or ray.startswith("-")):
-        raise ValueError(f"--ray needs an ADDRESS (local, auto, HEAD_IP:6379 or ray://HEAD_IP:10001), got {ray!r}")
 
 
 def _bar(verb: str, unit: str) -> Progress:
@@ -540,10 +388,10 @@ def tag(
     from ._exit import USER_ERRORS
 
     try:
-        options = _options(
+        options = build_options(
             recording, out, frames, model, threads, pairs, min_overlap, plot, map_path, gif, workers, ray
         )
-        options = _with_reader_options(options, agent_types, list_what)
+        options = with_reader_options(options, agent_types, list_what)
         if options.recording.is_dir():
             report = _tag_folder(options)
             if not report.ok:

@@ -16,7 +16,8 @@ from pathlib import Path
 import idenet_cli.tag
 import idenet_cli.tag_output
 import pytest
-from idenet_cli.tag import app, parse_pairs
+from idenet_cli.tag import app
+from idenet_cli.tag_options import parse_pairs
 from typer.testing import CliRunner
 
 from idenet_infer import EVENT_COLUMNS, Tagger
