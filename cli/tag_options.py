@@ -13,7 +13,7 @@ from pathlib import Path
 
 @dataclass(frozen=True, kw_only=True)
 class TagOptions:
-    """The command line of one ``idenet-tag`` run, validated by ``_options`` before anything is read."""
+    """The command line of one ``idenet-tag`` run, validated by :func:`build_options` before anything is read."""
 
     recording: Path
     out: Path | None

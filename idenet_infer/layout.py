@@ -20,6 +20,9 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_ROOT = REPO.parent / "shared" / "interaction"
 #: The root's folders of track files (one per scenario) and of Lanelet2 maps.
 TRACKS, MAPS = "recorded_trackfiles", "maps"
+TRACK_SUFFIXES = (".csv", ".csv.gz")
+#: Argoverse 2 scenarios (``scenario_<id>.parquet``); other ``.parquet`` files (an events table) are not tracks.
+AV2_PREFIX, AV2_SUFFIX = "scenario_", ".parquet"
 _RECORDING = re.compile(r"^vehicle_tracks_(\d+)\.csv(\.gz)?$")
 
 
@@ -98,6 +101,15 @@ def recordings(root: Path, scenario: str) -> list[Path]:
         return []
     files = [p for p in folder.iterdir() if _RECORDING.match(p.name)]
     return sorted(files, key=lambda p: int(_RECORDING.match(p.name).group(1)))  # type: ignore[union-attr]
+
+
+def recording_name(path: str | os.PathLike) -> str:
+    """A track file's recording name, its file name without ``.csv``, ``.csv.gz`` or ``.parquet``:
+    ``.../vehicle_tracks_007.csv.gz`` -> ``vehicle_tracks_007``."""
+    name = Path(path).name
+    for suffix in (".gz", ".csv", AV2_SUFFIX):
+        name = name.removesuffix(suffix)
+    return name
 
 
 def map_path(root: Path, scenario: str) -> Path | None:

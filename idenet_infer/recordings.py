@@ -13,14 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from idenet_infer.errors import DatasetError, IdenetError
-from idenet_infer.layout import TRACKS, is_dataset_root
+from idenet_infer.layout import AV2_PREFIX, AV2_SUFFIX, TRACK_SUFFIXES, TRACKS, is_dataset_root, recording_name
 from idenet_infer.readers import is_meta_file
 from idenet_infer.tagger import Tagger
 from idenet_infer.tracks import TrackFileError, load_tracks
-
-TRACK_SUFFIXES = (".csv", ".csv.gz")
-#: Argoverse 2 scenarios (``scenario_<id>.parquet``); other ``.parquet`` files (an events table) are not tracks.
-AV2_PREFIX, AV2_SUFFIX = "scenario_", ".parquet"
 
 #: A recording's outcome: its event rows, or the reason it could not be tagged.
 Outcome = list[dict] | str
@@ -109,15 +105,6 @@ def _is_track_file_name(name: str) -> bool:
     if name.startswith("pedestrian_tracks") or is_meta_file(Path(name)):
         return False
     return name.endswith(TRACK_SUFFIXES) or (name.startswith(AV2_PREFIX) and name.endswith(AV2_SUFFIX))
-
-
-def recording_name(path: str | os.PathLike) -> str:
-    """A track file's recording name, its file name without ``.csv``, ``.csv.gz`` or ``.parquet``:
-    ``.../vehicle_tracks_007.csv.gz`` -> ``vehicle_tracks_007``."""
-    name = Path(path).name
-    for suffix in (".gz", ".csv", AV2_SUFFIX):
-        name = name.removesuffix(suffix)
-    return name
 
 
 def tag_recording(tagger: Tagger, path: Path, min_overlap_s: float, agent_types: Iterable[str] = ()) -> Outcome:

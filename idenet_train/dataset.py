@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from idenet_infer.files import atomic_write
+from idenet_infer.layout import recording_name
 from idenet_infer.pairs import FEATURES, agent_features
-from idenet_infer.recordings import recording_name
 from idenet_infer.tracks import Tracks
 from idenet_train.labels import NEGATIVE, POSITIVE, LabelConfig, label_pairs
 from idenet_train.maps import StopZone

@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_infer.layout import map_path, scenario_recordings
-from idenet_infer.recordings import recording_name
+from idenet_infer.layout import map_path, recording_name, scenario_recordings
 from idenet_infer.tracks import Tracks, load_tracks
 from idenet_train.dataset import balanced_counts
 from idenet_train.labels import (

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from idenet_infer.layout import map_for
+from idenet_infer.layout import recording_name as recording_file_name
 from idenet_infer.pairs import rows_at
-from idenet_infer.recordings import recording_name as recording_file_name
 from idenet_infer.results import PairResult, TagResults
 from idenet_infer.tracks import Tracks
 from idenet_viz.map_layer import draw_map

@@ -8,8 +8,7 @@ import scenes
 from idenet_cli.main import _register, app
 from typer.testing import CliRunner
 
-from idenet_infer.layout import DataError, resolve_root, resolve_scenario, scenarios
-from idenet_infer.recordings import recording_name
+from idenet_infer.layout import DataError, recording_name, resolve_root, resolve_scenario, scenarios
 from idenet_infer.tracks import tracks_from_columns
 from idenet_train.dataset import Samples, balance, label_recording, load_samples, save_samples
 from idenet_train.labels import LabelConfig

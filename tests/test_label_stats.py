@@ -17,8 +17,7 @@ import pytest
 from idenet_cli.main import _register, app
 from typer.testing import CliRunner
 
-from idenet_infer.layout import DataError, map_path, recordings
-from idenet_infer.recordings import recording_name
+from idenet_infer.layout import DataError, map_path, recording_name, recordings
 from idenet_infer.tracks import load_tracks
 from idenet_train.dataset import label_recording, load_samples
 from idenet_train.label_stats import COUNTS, label_stats, recording_label_stats, totals
