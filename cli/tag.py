@@ -33,7 +33,6 @@ if TYPE_CHECKING:  # imported where they are used: --help needs none of them (mo
     from idenet_infer.readers import Cases
     from idenet_infer.tracks import Tracks
 
-# typer renders help with rich markup, which would swallow [viz] as a style tag: hence the \\[ escapes.
 HELP = (
     "Tag whether, when and what vehicle pairs of an INTERACTION recording, or of a whole dataset, interact.\n\n"
     "RECORDING is a track file (INTERACTION vehicle_tracks_NNN.csv[.gz] or a case file, highD/inD/rounD/exiD "
@@ -46,7 +45,7 @@ HELP = (
     "(window fields empty when not interacting; a pattern reads like noticing>yielding or caution>yielding).\n\n"
     "--frames writes one .csv row per pair and frame: track_id_1, track_id_2, frame_id, timestamp_ms, "
     "p_when, one p_<type> column per interaction type of the model, and type (empty outside the window).\n\n"
-    "--plot DIR (needs pip install 'idenet\\[viz]') draws DIR/<id1>-<id2>.png for each interacting pair, or "
+    "--plot DIR (needs pip install 'idenet[viz]') draws DIR/<id1>-<id2>.png for each interacting pair, or "
     "for each of the --pairs given: the map, both trajectories coloured by interaction type, and a timeline "
     "of the probabilities with the predicted window (and the rules' window when the map is known). The map "
     "is found when the recording sits in the dataset's layout (recorded_trackfiles/<scenario>/ beside "
@@ -54,10 +53,10 @@ HELP = (
     "per pair, so combine it with --pairs.\n\n"
     "Folders: when RECORDING is a folder (the dataset root or any folder of track files, searched "
     "recursively), every recording is tagged into one --out table (.csv, .json, or .parquet with pip install "
-    "'idenet\\[parquet]') with scenario and recording columns in front (and case_id for case files). "
+    "'idenet[parquet]') with scenario and recording columns in front (and case_id for case files). "
     "--workers N tags N recordings at once "
     "(one process each, one thread per process). --ray ADDRESS runs them on Ray instead (pip install "
-    "'idenet\\[ray]'), with --workers actors: ADDRESS is local (start a local Ray), auto (the cluster of this "
+    "'idenet[ray]'), with --workers actors: ADDRESS is local (start a local Ray), auto (the cluster of this "
     "node), HEAD_IP:6379 or ray://HEAD_IP:10001. Finished recordings are kept in <out>.parts/, so rerunning "
     "the same command after an interruption resumes; a bad file is reported with its reason and does not "
     "stop the others. --frames, --pairs and --plot are single-file options.\n\n"
@@ -66,12 +65,13 @@ HELP = (
     "failed), 2 on a malformed command line, 130 when interrupted (a folder run keeps its finished "
     "recordings).\n\n"
     "Examples:\n\n"
-    "idenet-tag vehicle_tracks_000.csv.gz --out events.csv --frames frames.csv\n\n"
-    "idenet-tag vehicle_tracks_000.csv --pairs 12-15,3-9\n\n"
-    "idenet-tag DATA/recorded_trackfiles/DR_USA_Roundabout_FT/vehicle_tracks_000.csv --plot plots/\n\n"
-    "idenet-tag vehicle_tracks_000.csv --plot plots/ --map DR_USA_Roundabout_FT.osm --pairs 12-15 --gif\n\n"
-    "idenet-tag DATA/ --out events.parquet --workers 8\n\n"
-    "idenet-tag DATA/ --out events.csv --ray auto --workers 64\n"
+    "\b\n"  # click prints the paragraph after this marker as it is, unwrapped
+    "  idenet-tag vehicle_tracks_000.csv.gz --out events.csv --frames frames.csv\n"
+    "  idenet-tag vehicle_tracks_000.csv --pairs 12-15,3-9\n"
+    "  idenet-tag DATA/recorded_trackfiles/DR_USA_Roundabout_FT/vehicle_tracks_000.csv --plot plots/\n"
+    "  idenet-tag vehicle_tracks_000.csv --plot plots/ --map DR_USA_Roundabout_FT.osm --pairs 12-15 --gif\n"
+    "  idenet-tag DATA/ --out events.parquet --workers 8\n"
+    "  idenet-tag DATA/ --out events.csv --ray auto --workers 64\n"
 )
 
 TOP_EVENTS = 10
@@ -306,7 +306,7 @@ def _print_version(model: Path | None) -> None:
     raise typer.Exit(0)
 
 
-app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 
 @app.command(help=HELP)
@@ -357,7 +357,7 @@ def tag(
         typer.Option(
             "--ray",
             metavar="ADDRESS",
-            help="A folder: tag on Ray (idenet\\[ray]); ADDRESS local (start one here), auto, HOST:PORT, ray://...",
+            help="A folder: tag on Ray (idenet[ray]); ADDRESS local (start one here), auto, HOST:PORT, ray://...",
         ),
     ] = None,
     agent_types: Annotated[

@@ -141,8 +141,19 @@ def test_help_explains_outputs_and_gives_an_example() -> None:
         "Examples",
         "idenet-tag vehicle_tracks_000.csv.gz --out events.csv",
         "start_timestamp_ms",
+        "pip install 'idenet[viz]'",
     ):
         assert word in result.stdout
+    assert "\\[" not in result.stdout  # no rich-markup escapes left in the plain help
+
+
+def test_help_prints_each_example_on_one_line() -> None:
+    lines = [line.strip() for line in invoke("--help").stdout.splitlines()]
+    examples = [line for line in lines if line.startswith("idenet-tag ")]
+    assert len(examples) == 6
+    assert (
+        "idenet-tag vehicle_tracks_000.csv --plot plots/ --map DR_USA_Roundabout_FT.osm --pairs 12-15 --gif" in examples
+    )
 
 
 def test_every_default_minimum_overlap_is_the_training_samples_one() -> None:
@@ -164,7 +175,7 @@ def test_every_default_minimum_overlap_is_the_training_samples_one() -> None:
 
 
 def test_help_shows_flags_as_flags_and_value_options_with_their_type() -> None:
-    lines = {line.split()[1]: line for line in invoke("--help").stdout.splitlines() if line.startswith("│ --")}
+    lines = {line.split()[0]: line for line in invoke("--help").stdout.splitlines() if line.startswith("  --")}
     for flag in ("--gif", "--version", "--help"):
         assert "<" not in lines[flag].split(flag)[1][:20], lines[flag]
     assert "<path>" in lines["--frames"]

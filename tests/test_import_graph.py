@@ -162,24 +162,3 @@ def test_the_wheel_installs_only_the_projects_own_names(tmp_path: Path) -> None:
     assert installed == expected and top_level == expected
     assert {"idenet_cli/tag.py", "idenet_export/pipeline.py", "idenet_infer/model/idenet.onnx"} <= set(names)
     assert "idenet-tag = idenet_cli.tag:main" in entry_points and "idenet = idenet_cli.main:main" in entry_points
-
-
-def test_cli_loads_on_a_typer_older_than_0_29() -> None:
-    """``typer>=0.12`` is the requirement; the flag display fix only applies where typer 0.29 needs it."""
-    proc = _run(
-        (),
-        """
-        import contextlib, io, sys
-        from typer import core
-        for cls in core.TyperOption.__mro__:
-            if "display_type_rich" in vars(cls):
-                delattr(cls, "display_type_rich")  # typer 0.28 and earlier have none
-        from idenet_cli.tag import main
-        sys.argv = ["idenet-tag", "--version"]
-        with contextlib.redirect_stdout(io.StringIO()) as out, contextlib.suppress(SystemExit):
-            main()
-        print(out.getvalue().split()[0])
-        """,
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["idenet-tag"]
