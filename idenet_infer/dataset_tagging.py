@@ -114,8 +114,10 @@ def tag_dataset(
         has :data:`DATASET_COLUMNS`, or :data:`DATASET_CASE_COLUMNS` when a recording is a case file.
 
     Raises:
-        DatasetError: before tagging anything (no recordings, ``out`` naming an input, another run on
-            the same ``out``, other settings); also ModelError for a bad model.
+        DatasetError: before tagging anything: ``workers`` below 1, ``out`` of another suffix, a missing
+            extra (pyarrow for Parquet, ray for ``ray_address``), no ``root`` or no recordings under it,
+            ``out`` naming an input, another run on the same ``out``, or parts of another model or settings.
+        ModelError: ``model`` is not a usable IDE-Net model.
         KeyboardInterrupt: Ctrl-C, SIGTERM or SIGHUP; finished parts are kept, no table is merged.
 
     Example:

@@ -47,22 +47,46 @@ class ModelError(IdenetError):
 
 @dataclass(frozen=True)
 class ModelInfo:
-    """The decoded metadata of one model file."""
+    """The decoded metadata of one model file.
+
+    Attributes:
+        source: the model file's path, used in messages.
+        model_version: the export's name for the weights (``idenet-<variant>-h<hidden>-<digest>``).
+        features: the per-agent raw input features, in input order (must equal ``pairs.FEATURES``).
+        frame_interval_ms: the frame interval the network was trained at (ms, 1 to 60,000); other
+            recordings at another interval are resampled to it.
+        type_names: one per index of the ``p_what`` output's last axis ``[C]``: distinct names of letters,
+            digits and ``_`` (the ``p_<type>`` columns).
+        whether_threshold: ``p_whether`` above it (0 to 1): the pair interacts.
+        when_threshold: ``p_when`` above it (0 to 1): the step is inside the interaction window.
+        proximity_m: closest approach above it (m): not interacting without running the network.
+        quantization: ``"none"`` or ``"dynamic-int8"``.
+        model_config: the network's configuration (``ModelConfig.to_dict()``).
+        train_config: the training run's settings (``TrainConfig.to_dict()``).
+        train_data: the data it was trained on: scenarios, recordings per split, sample counts.
+        metrics: the checkpoint's validation and test metrics.
+        type_signature: split -> type name -> motion signature, plus ``"margins"``: where the type names
+            came from; empty when the model stores none.
+
+    Example:
+        >>> info = Tagger().info  # doctest: +SKIP
+        >>> info.type_names, info.whether_threshold, info.frame_interval_ms  # doctest: +SKIP
+    """
 
     source: str
     model_version: str
-    features: tuple[str, ...]  # per-agent raw input features, in input order
-    frame_interval_ms: int  # the frame interval the network was trained at
-    type_names: tuple[str, ...]  # one per index of the p_what output
-    whether_threshold: float  # p_whether above it: the pair interacts
-    when_threshold: float  # p_when above it: the step is inside the interaction window
-    proximity_m: float  # closest approach above it: not interacting without running the network
-    quantization: str  # "none" or "dynamic-int8"
+    features: tuple[str, ...]
+    frame_interval_ms: int
+    type_names: tuple[str, ...]
+    whether_threshold: float
+    when_threshold: float
+    proximity_m: float
+    quantization: str
     model_config: dict
     train_config: dict
     train_data: dict
     metrics: dict
-    type_signature: dict = field(default_factory=dict)  # split -> type name -> signature, plus "margins"
+    type_signature: dict = field(default_factory=dict)
 
     @classmethod
     def from_metadata(cls, props: Mapping[str, str], source: str) -> ModelInfo:

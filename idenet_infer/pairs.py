@@ -27,17 +27,29 @@ MIN_OVERLAP_S = 1.0
 
 @dataclass(frozen=True)
 class Pairs:
-    """Co-present vehicle pairs: track indices (into ``Tracks.ids``) and their common frame range."""
+    """Co-present vehicle pairs: track indices (into ``Tracks.ids``) and their common frame range.
 
-    a: np.ndarray  # int64 [N]
-    b: np.ndarray  # int64 [N]
-    first_frame: np.ndarray  # int64 [N]
-    n_frames: np.ndarray  # int64 [N]
+    Attributes:
+        a: int64 ``[N]``, the first track of each pair, an index into ``Tracks.ids`` and ``Tracks.segments``.
+        b: int64 ``[N]``, the second track.
+        first_frame: int64 ``[N]``, the first common frame, in the numbering of ``Tracks.frame_id``.
+        n_frames: int64 ``[N]``, the number of common frames (consecutive from ``first_frame``).
+
+    Example:
+        >>> pairs = co_present_pairs(tracks)  # doctest: +SKIP
+        >>> [(tracks.ids[i], tracks.ids[j]) for i, j in zip(pairs.a, pairs.b)]  # doctest: +SKIP
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    first_frame: np.ndarray
+    n_frames: np.ndarray
 
     def __len__(self) -> int:
         return len(self.a)
 
     def subset(self, keep: np.ndarray) -> Pairs:
+        """The pairs selected by ``keep`` (an index array, a boolean mask ``[N]`` or a slice), as :class:`Pairs`."""
         return Pairs(self.a[keep], self.b[keep], self.first_frame[keep], self.n_frames[keep])
 
 
@@ -54,7 +66,7 @@ def co_present_pairs(tracks: Tracks, min_overlap_frames: int = 10) -> Pairs:
         min_overlap_frames: the least common frames of a pair (at least 1).
 
     Returns:
-        :class:`Pairs` (row indices of both tracks, a < b in track order, first common frame, frame count).
+        :class:`Pairs` (track indices of both tracks, a < b in track order, first common frame, frame count).
 
     Example:
         >>> pairs = co_present_pairs(load_tracks("vehicle_tracks_000.csv.gz"), 10)  # doctest: +SKIP

@@ -39,13 +39,36 @@ EVENT_COLUMNS = (
 
 
 def frame_columns(type_names: Sequence[str]) -> tuple[str, ...]:
-    """Columns of :meth:`TagResults.frame_rows`; the probability columns are named by the model's types."""
+    """Columns of :meth:`TagResults.frame_rows`, the frames table, for a model's type names.
+
+    Args:
+        type_names: the model's type names in output order (:attr:`ModelInfo.type_names`).
+
+    Returns:
+        The column names: ids, frame and time, ``p_when``, one ``p_<type>`` per type in order, then
+        ``type``. Without ``case_id``: :attr:`TagResults.frame_columns` puts it first for a case file.
+
+    Example:
+        >>> frame_columns(("caution", "yielding"))
+        ('track_id_1', 'track_id_2', 'frame_id', 'timestamp_ms', 'p_when', 'p_caution', 'p_yielding', 'type')
+    """
     return ("track_id_1", "track_id_2", "frame_id", "timestamp_ms", "p_when", *(f"p_{t}" for t in type_names), "type")
 
 
 @dataclass(frozen=True)
 class Window:
-    """The predicted interaction window, inclusive at both ends."""
+    """The predicted interaction window, inclusive at both ends.
+
+    Attributes:
+        start_frame: the window's first frame, as the input's frame id.
+        end_frame: its last frame (inclusive), as the input's frame id.
+        start_timestamp_ms: the time of ``start_frame`` (ms, on the input's clock).
+        end_timestamp_ms: the time of ``end_frame`` (ms).
+
+    Example:
+        >>> Window(10, 39, 1000, 3900).duration_s
+        2.9
+    """
 
     start_frame: int
     end_frame: int
@@ -54,6 +77,7 @@ class Window:
 
     @property
     def duration_s(self) -> float:
+        """Seconds from the first frame's timestamp to the last's (0 for a one-frame window)."""
         return (self.end_timestamp_ms - self.start_timestamp_ms) / 1000.0
 
     def iou(self, other: Window) -> float:
@@ -75,23 +99,43 @@ class PairResult:
 
     ``pruned`` pairs never came within the model's proximity distance: they are reported not interacting
     without running the network, so their ``p_when`` is 0 and their ``p_types`` are NaN (not computed).
+
+    Attributes:
+        track_id_1: the first track's id, as the input's ids (int, or str for text ids and gap pieces).
+        track_id_2: the second track's id.
+        frames: int64 ``[T]``, the input's frame ids of the ``T`` common frames (consecutive unless the
+            input was resampled or sampled every k-th frame).
+        timestamps_ms: int64 ``[T]``, the time of each frame (ms, on the input's clock).
+        p_interacting: the network's probability that the pair interacts (0 when pruned).
+        interacting: ``p_interacting`` above the model's ``whether_threshold``.
+        window: the predicted interaction window, or None (not interacting, or no frame above
+            ``when_threshold``).
+        p_when: float32 ``[T]``, per frame the probability of lying inside the window.
+        p_types: float32 ``[T, C]``, per frame the probability of each of the ``C`` types, columns in
+            ``type_names`` order.
+        type_names: the model's ``C`` type names.
+        types: ``T`` entries: the most probable type on frames inside the window, None elsewhere.
+        pattern: the window's types in order, repeats merged (``caution>yielding``); ``""`` without a window.
+        min_distance_m: the pair's closest approach over its common frames (m).
+        pruned: True when the network did not run (closest approach above ``proximity_m``).
+        case_id: the case of an INTERACTION case file, else None.
     """
 
-    track_id_1: object  # int or str, as the input's ids
+    track_id_1: object
     track_id_2: object
-    frames: np.ndarray  # int64 [T], the input's frame ids (consecutive unless the input was resampled)
-    timestamps_ms: np.ndarray  # int64 [T]
+    frames: np.ndarray
+    timestamps_ms: np.ndarray
     p_interacting: float
     interacting: bool
     window: Window | None
-    p_when: np.ndarray  # float32 [T]
-    p_types: np.ndarray  # float32 [T, C], columns in ``type_names`` order
+    p_when: np.ndarray
+    p_types: np.ndarray
     type_names: tuple[str, ...]
-    types: tuple[str | None, ...]  # per frame; None outside the window
-    pattern: str  # "" when there is no window
+    types: tuple[str | None, ...]
+    pattern: str
     min_distance_m: float
     pruned: bool
-    case_id: object = None  # the case of an INTERACTION case file, else None
+    case_id: object = None
 
     def __repr__(self) -> str:
         w = self.window
@@ -145,8 +189,18 @@ class PairResult:
 class TagResults:
     """The results of one tagging call, in pair order; iterate it or turn it into tables.
 
-    ``warnings`` are the reader's and resampler's (also sent to stderr as :class:`TrackWarning`);
-    ``skipped`` the requested pairs that could not be tagged, as ``(track_id_1, track_id_2, reason)``.
+    Attributes:
+        source: the recording tagged (its path, or the ``source`` name of a table).
+        model_version: :attr:`ModelInfo.model_version` of the model that tagged it.
+        type_names: the model's type names, in output order (the ``p_<type>`` columns).
+        pairs: one :class:`PairResult` per pair, in pair order (case by case for a case file).
+        warnings: the reader's and resampler's (also sent to stderr as :class:`TrackWarning`).
+        skipped: the requested pairs that could not be tagged, as ``(track_id_1, track_id_2, reason)``.
+
+    Example:
+        >>> results = tag_pairs("vehicle_tracks_000.csv.gz")  # doctest: +SKIP
+        >>> rows = results.to_rows()  # doctest: +SKIP
+        >>> df = results.to_pandas(frames=True)  # doctest: +SKIP
     """
 
     source: str
@@ -185,6 +239,7 @@ class TagResults:
 
     @property
     def has_cases(self) -> bool:
+        """Whether any pair comes from a case file (then every table has a ``case_id`` column first)."""
         return any(p.case_id is not None for p in self.pairs)
 
     @property

@@ -90,28 +90,58 @@ class Tracks:
     (an integer column gives ints; a file's text gives str; gap pieces are str ``"<id>#k"``).
     Frame ``k`` here is input frame ``round(frame_origin + k * frame_step)`` (identity unless the input
     was resampled or sampled every ``frame_step`` frames): :meth:`input_frames`.
+
+    Attributes:
+        source: the file's path (or the name given to :func:`tracks_from_columns`), used in messages.
+        track_id: str ``[R]``, the track's id on each of the ``R`` rows (gap pieces ``"<id>#k"``).
+        frame_id: int64 ``[R]``, the frame number here (see above; the input's frame id by default).
+        timestamp_ms: int64 ``[R]``, the time of each row (ms, on the input's clock).
+        agent_type: str ``[R]``, the file's agent type (``"car"`` or, for ids starting with ``P``,
+            ``"pedestrian/bicycle"`` when the file has no such column).
+        x: float64 ``[R]``, position (m) in the recording's coordinates.
+        y: float64 ``[R]``, position (m).
+        vx: float64 ``[R]``, velocity (m/s).
+        vy: float64 ``[R]``, velocity (m/s).
+        psi_rad: float64 ``[R]``, heading (rad); the velocity's direction where the file has none
+            (pedestrians).
+        length: float64 ``[R]``, agent length (m), NaN where the file has none.
+        width: float64 ``[R]``, agent width (m), NaN where the file has none.
+        frame_interval_ms: the time between frames here (ms): whole for most datasets, 33.33... at 30 Hz.
+        ids: one per track, in row order: int (an integer id column) or str.
+        segments: int64 ``[n_tracks, 2]``, each track's ``[begin, end)`` row range.
+        warnings: the reader's and resampler's warnings (also sent as :class:`TrackWarning`).
+        vehicle_types: the agent types (lower case) paired as vehicles.
+        frame_origin: the input frame id of frame 0 here (fractional after resampling).
+        frame_step: input frames per frame here.
+        input_frame_interval_ms: the input's own frame interval (ms) before resampling; None when not
+            resampled.
+
+    Example:
+        >>> tracks = load_tracks("vehicle_tracks_000.csv.gz")  # doctest: +SKIP
+        >>> begin, end = tracks.segments[0]  # doctest: +SKIP
+        >>> tracks.ids[0], tracks.x[begin:end]  # doctest: +SKIP
     """
 
     source: str
-    track_id: np.ndarray  # str, one per row
-    frame_id: np.ndarray  # int64
-    timestamp_ms: np.ndarray  # int64
-    agent_type: np.ndarray  # str
+    track_id: np.ndarray
+    frame_id: np.ndarray
+    timestamp_ms: np.ndarray
+    agent_type: np.ndarray
     x: np.ndarray
     y: np.ndarray
     vx: np.ndarray
     vy: np.ndarray
-    psi_rad: np.ndarray  # NaN where the file has none (pedestrians): filled from the velocity
+    psi_rad: np.ndarray
     length: np.ndarray
     width: np.ndarray
-    frame_interval_ms: float  # whole ms for most datasets; 33.33... at 30 Hz
-    ids: tuple  # one per track, in row order: int or str
-    segments: np.ndarray  # [n_tracks, 2] row ranges
+    frame_interval_ms: float
+    ids: tuple
+    segments: np.ndarray
     warnings: tuple[str, ...] = ()
     vehicle_types: frozenset[str] = VEHICLE_TYPES
     frame_origin: float = 0.0
     frame_step: float = 1.0
-    input_frame_interval_ms: float | None = None  # before resampling; None when not resampled
+    input_frame_interval_ms: float | None = None
 
     def __len__(self) -> int:
         return len(self.frame_id)
@@ -405,6 +435,15 @@ def tracks_from_columns(
     Raises:
         TrackFileError: a missing or duplicated column, a bad value (naming row and column), frames or
             timestamps that do not fit one frame interval.
+
+    Example:
+        >>> tracks = tracks_from_columns(pandas.read_csv("vehicle_tracks_000.csv"))  # doctest: +SKIP
+        >>> tracks = tracks_from_columns(
+        ...     {"track_id": [1, 1], "frame_id": [1, 2], "timestamp_ms": [100, 200],
+        ...      "x": [0.0, 1.0], "y": [0.0, 0.0], "vx": [10.0, 10.0], "vy": [0.0, 0.0]}
+        ... )
+        >>> tracks.ids, tracks.frame_interval_ms
+        ((1,), 100)
     """
     names, get = table_columns(columns, source)
     if len(set(names)) != len(names):
