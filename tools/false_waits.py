@@ -15,7 +15,10 @@ the model calls and negatives it leaves alone. For each group, three readings of
   vehicles that pass within ``SPOT_M`` of where it stands, heading within ``SPOT_DEG``, and drop below
   ``STOP_MPS`` there (near 1 where everyone stops, as at a stop sign; lower at a yield line);
 - **queued** (map-free): a third vehicle stands in the ``QUEUE_M`` x 3 m box ahead of it on more than half
-  of its standstill's seconds.
+  of its standstill's seconds;
+- **stands again ahead** (map-free, from its own track): after the standstill it stands again, for at
+  least ``AGAIN_S``, within ``stop_reach_m + front_zone_depth_m`` of driving (a car waiting short of the
+  line would move up and stop at it).
 
 Then the best F1 a veto of the model's calls by the spot's stop rate reaches (cuts 0.05-0.5). If the
 map-free readings separated the groups, a recording-level input could buy precision; the table says
@@ -51,6 +54,8 @@ STOP_MPS = 1.0
 MIN_PASSING = 4
 #: Depth (m) of the box ahead in which a standing third vehicle makes the car queued.
 QUEUE_M = 10.0
+#: A later standstill counts when it lasts at least this long (s).
+AGAIN_S = 1.0
 
 
 def longest_standstills(samples: Samples, longer_s: float, stop_mps: float) -> np.ndarray:
@@ -71,13 +76,13 @@ def longest_standstills(samples: Samples, longer_s: float, stop_mps: float) -> n
 
 
 def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelConfig) -> dict[str, np.ndarray]:
-    """Per pair with a standstill: the map's distance to the stop line ahead, the spot's stop rate and the
-    queued share (NaN elsewhere)."""
+    """Per pair with a standstill: the map's distance to the stop line ahead, the spot's stop rate, the
+    queued share and the driving distance to its next standstill (inf: none; NaN where no standstill)."""
     from idenet_infer.tracks import load_tracks
     from idenet_train.maps import distance_to_stop_line, load_map
 
     n = len(samples)
-    out = {key: np.full(n, np.nan) for key in ("line_m", "spot_rate", "queued")}
+    out = {key: np.full(n, np.nan) for key in ("line_m", "spot_rate", "queued", "again_m")}
     cos_spot = np.cos(np.radians(SPOT_DEG))
     zones_of: dict[str, tuple] = {}  # each scenario's map is read once
     for scenario, recording in sorted(set(zip(samples.scenario, samples.recording, strict=True))):
@@ -121,11 +126,34 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
                 lon, lat = dx * c + dy * s, dy * c - dx * s
                 queued += bool(((lon > 0) & (lon < QUEUE_M) & (np.abs(lat) < 1.5)).any())
             out["queued"][i] = queued / len(seconds)
+            own = np.flatnonzero(ids == pair_ids[agent])
+            own = own[np.argsort(tracks.frame_id[own], kind="stable")]
+            out["again_m"][i] = next_standstill_m(
+                tracks.x[own],
+                tracks.y[own],
+                speed[own] < rule.stop_speed_mps,
+                int(np.searchsorted(tracks.frame_id[own], samples.first_frame[i] + b)),
+            )
     return out
 
 
+def next_standstill_m(x: np.ndarray, y: np.ndarray, standing: np.ndarray, after: int) -> float:
+    """Driving distance from step ``after`` to the first step of the track's next standstill of at least
+    :data:`AGAIN_S` (inf where none follows)."""
+    need = round(AGAIN_S / STEP_S)
+    rest = standing[after:].astype(np.int64)
+    if len(rest) < need:
+        return np.inf
+    full = np.flatnonzero(np.convolve(rest, np.ones(need, np.int64), "valid") == need)
+    if not len(full):
+        return np.inf
+    k = after + int(full[0])
+    return float(np.hypot(np.diff(x[after : k + 1]), np.diff(y[after : k + 1])).sum())
+
+
 def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule: LabelConfig) -> list[list[str]]:
-    """One table row per group: pairs, the map's line bands, the spot's stop rate quartiles, queued share."""
+    """One table row per group: pairs, the map's line bands, the spot's stop rate quartiles, queued share,
+    share standing again ahead."""
     rows = []
     zone_end = rule.stop_reach_m + rule.front_zone_depth_m
     for name, member in groups.items():
@@ -135,7 +163,8 @@ def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule:
         rated = rate[~np.isnan(rate)]
         quartiles = " / ".join(f"{q:.2f}" for q in np.percentile(rated, [25, 50, 75])) if len(rated) else "n/a"
         share = [f"{band.mean():.2f}" if len(line) else "n/a" for band in bands]
-        rows.append([name, str(int(member.sum())), *share, quartiles, f"{(queued > 0.5).mean():.2f}"])
+        again = f"{(read['again_m'][member] <= zone_end).mean():.2f}"
+        rows.append([name, str(int(member.sum())), *share, quartiles, f"{(queued > 0.5).mean():.2f}", again])
     return rows
 
 
@@ -179,15 +208,31 @@ def main(argv: list[str] | None = None) -> int:
         f"line <= {rule.stop_reach_m:g} m",
         f"{rule.stop_reach_m:g}-{rule.stop_reach_m + rule.front_zone_depth_m:g} m",
     ]
-    print(markdown_head(["group", "pairs", *bands, "farther", "no line ahead", "spot stop rate (quartiles)", "queued"]))
+    print(
+        markdown_head(
+            [
+                "group",
+                "pairs",
+                *bands,
+                "farther",
+                "no line ahead",
+                "spot stop rate (quartiles)",
+                "queued",
+                "stands again ahead",
+            ]
+        )
+    )
     for row in group_rows(groups, read, rule):
         print(markdown_row(row))
     base = detection_metrics(samples.whether, decided)["f1"]
+    zone_end = rule.stop_reach_m + rule.front_zone_depth_m
     vetoes = {cut: decided & ~(read["spot_rate"] < cut) for cut in np.arange(0.05, 0.501, 0.05)}
     scored = {cut: detection_metrics(samples.whether, d)["f1"] for cut, d in vetoes.items()}
     cut = max(scored, key=lambda k: scored[k])
+    again = detection_metrics(samples.whether, decided & ~(read["again_m"] <= zone_end))["f1"]
     print()
-    print(f"every-pair F1 {base:.4f}; best veto by the spot's stop rate (cut {cut:.2f}): {scored[cut]:.4f}")
+    print(f"every-pair F1 {base:.4f}; best veto by the spot's stop rate (cut {cut:.2f}): {scored[cut]:.4f}; ", end="")
+    print(f"veto where the car stands again ahead: {again:.4f}")
     return 0
 
 
