@@ -7,7 +7,7 @@ and hands any other layout (INTERACTION v1.2 case files, highD/inD/rounD/exiD, A
 columns are ignored. Bad input is a :class:`TrackFileError` naming the file, row and column, so that a user
 mistake never surfaces as a traceback from deep inside the tool.
 
-Parsing: the file is read once into memory (bounded by :data:`MAX_FILE_BYTES`, checked before reading)
+Parsing: the file is read once into memory (bounded by :data:`MAX_FILE_BYTES`, checked before or while reading)
 and parsed by numpy's C reader (``np.loadtxt`` into one structured array of the used columns), so memory
 is O(file) and text cells are capped at :data:`MAX_CELL_CHARS` (a longer id or agent type is an error, not
 gigabytes). When the C reader refuses a file, a streaming ``csv`` pass finds the first bad row and names it.
@@ -26,8 +26,8 @@ import csv
 import gzip
 import io
 import os
-import struct
 import warnings
+import zlib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -189,28 +189,36 @@ def _warn(found: list[str], message: str) -> None:
 
 
 def _read_bytes(path: Path) -> bytes:
-    """The file's text, refusing one over :data:`MAX_FILE_BYTES` before reading it (gzip: its size field)."""
+    """The file's text, refusing one over :data:`MAX_FILE_BYTES`: a plain file before reading it, a gzip
+    file while decompressing (its ISIZE trailer is no guide: a truncated file ends in arbitrary bytes)."""
     limit = MAX_FILE_BYTES
-    size = path.stat().st_size
     too_big = f"{path}: larger than the {limit // 2**20} MiB a track file may hold (MAX_FILE_BYTES); split it"
-    if size > limit:
+    if path.stat().st_size > limit:
         raise TrackFileError(too_big)
     try:
         if path.name.endswith(".gz"):
-            with open(path, "rb") as fh:
-                fh.seek(max(0, size - 4))
-                tail = fh.read(4)
-            if len(tail) == 4 and struct.unpack("<I", tail)[0] > limit:  # ISIZE: uncompressed size mod 4 GiB
-                raise TrackFileError(too_big)
             with gzip.open(path, "rb") as gz:
-                data = gz.read(limit + 1)  # bounded even when ISIZE wrapped around
+                data = gz.read(limit + 1)  # bounded whatever the file claims
         else:
             data = path.read_bytes()
-    except (OSError, EOFError, gzip.BadGzipFile) as err:
-        raise TrackFileError(f"{path}: not a readable CSV track file ({err})") from None
+    except _UNREADABLE as err:
+        raise TrackFileError(f"{path}: not a readable CSV track file ({_reason(err)})") from None
     if len(data) > limit:
         raise TrackFileError(too_big)
     return data.removeprefix(b"\xef\xbb\xbf")  # a UTF-8 byte-order mark (spreadsheet exports)
+
+
+#: What reading a damaged file raises: a truncated gzip stream EOFError, a corrupt one zlib.error.
+_UNREADABLE = (OSError, EOFError, gzip.BadGzipFile, zlib.error)
+
+
+def _reason(err: Exception) -> str:
+    """The library's message, naming gzip damage as such."""
+    if isinstance(err, EOFError):
+        return f"truncated gzip file: {err}"
+    if isinstance(err, (zlib.error, gzip.BadGzipFile)):
+        return f"corrupt gzip file: {err}"
+    return str(err)
 
 
 def read_header(path: Path) -> list[str]:
@@ -219,8 +227,8 @@ def read_header(path: Path) -> list[str]:
         opener = gzip.open if path.name.endswith(".gz") else open
         with opener(path, "rb") as fh:
             line = fh.readline(65536)
-    except (OSError, EOFError, gzip.BadGzipFile) as err:
-        raise TrackFileError(f"{path}: not a readable CSV track file ({err})") from None
+    except _UNREADABLE as err:
+        raise TrackFileError(f"{path}: not a readable CSV track file ({_reason(err)})") from None
     try:
         text = line.removeprefix(b"\xef\xbb\xbf").decode("utf-8")
     except UnicodeDecodeError as err:

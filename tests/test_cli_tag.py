@@ -188,6 +188,8 @@ def test_help_shows_flags_as_flags_and_value_options_with_their_type() -> None:
         (["{tmp}"], ["is a folder"]),
         (["{text}"], ["missing column"]),
         (["{binary}"], ["not a readable CSV track file"]),
+        (["{truncated}"], ["not a readable CSV track file", "truncated gzip file"]),
+        (["{corrupt}"], ["not a readable CSV track file", "corrupt gzip file"]),
         (["{badvalue}"], ["row 3, column x", "not a number"]),
         (["{rec}", "--threads", "0"], ["--threads must be from 1 to 1024, got 0"]),
         (["{rec}", "--min-overlap", "-1"], ["--min-overlap must be"]),
@@ -212,12 +214,19 @@ def test_bad_input_gives_one_error_line_and_exit_1(
     columns["x"] = columns["x"].astype(object)
     columns["x"][1] = "abc"
     badvalue = scenes.write_csv(columns, tmp_path / "bad.csv")
+    packed = scenes.write_csv(scenes.crossing(1.0), tmp_path / "whole.csv.gz").read_bytes()
+    truncated = tmp_path / "truncated.csv.gz"
+    truncated.write_bytes(packed[: len(packed) // 2])  # its last 4 bytes are no size: once "larger than 512 MiB"
+    corrupt = tmp_path / "corrupt.csv.gz"
+    corrupt.write_bytes(packed[:100] + bytes(b ^ 0x55 for b in packed[100:200]) + packed[200:])
     paths = {
         "missing": tmp_path / "missing.csv",
         "tmp": tmp_path,
         "text": text,
         "binary": binary,
         "badvalue": badvalue,
+        "truncated": truncated,
+        "corrupt": corrupt,
         "rec": recording,
     }
     result = invoke(*(a.format(**paths) for a in args))
