@@ -31,7 +31,10 @@ def export(
     """
     from idenet_export.pipeline import export_checkpoint
 
+    from .tag_output import check_writable
+
     with user_errors():  # ExportError is an IdenetError
+        check_writable(out, "--out", (".onnx",))  # before the export and its parity check
         export_checkpoint(checkpoint, out, int8=int8, log=lambda msg: typer.echo(msg, err=True))
 
 

@@ -184,6 +184,23 @@ def test_export_command_writes_the_model_and_reports_errors_in_one_line(tmp_path
     assert not (tmp_path / "x.onnx").exists()
 
 
+@pytest.mark.parametrize(
+    ("out", "message"),
+    [("m.txt", "the file name must end in .onnx"), ("nowhere/m.onnx", "does not exist")],
+)
+def test_export_refuses_an_output_it_cannot_write_before_exporting(tmp_path: Path, out: str, message: str) -> None:
+    app = typer.Typer()
+    export_cmd.register(app)
+    app.command("noop")(lambda: None)
+    ckpt = tiny_checkpoint(tmp_path / "m.pt")
+    result = CliRunner().invoke(app, ["export", str(ckpt), "--out", str(tmp_path / out)])
+    assert result.exit_code == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --out") and message in lines[0], lines
+    assert "parity" not in result.stderr  # refused before the export ran
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.pt"]
+
+
 def test_shipped_model_is_the_export_of_the_shipped_checkpoint() -> None:
     ckpt = load_checkpoint(REPO / "models" / "idenet.pt")
     tagger = Tagger(DEFAULT_MODEL)
