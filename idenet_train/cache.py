@@ -36,25 +36,16 @@ def build_cache(
     """
     import numpy as np
 
-    from idenet_infer.layout import map_path, scenario_recordings
-    from idenet_infer.tracks import load_tracks
-    from idenet_train.dataset import balanced_counts, label_recording, save_samples
+    from idenet_train.dataset import balanced_counts, label_recording, label_scenarios, save_samples
     from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE, LabelConfig
-    from idenet_train.maps import load_map
 
-    root, files = scenario_recordings(data, scenario_names)
     config = LabelConfig()
-    total, done = sum(len(f) for f in files.values()), 0
+
+    def label(scenario: str, path: Path, tracks, zones) -> Samples:
+        return label_recording(tracks, zones, config, scenario=scenario)
+
     stats = []
-    for name, paths in files.items():
-        mp = map_path(root, name)
-        zones = load_map(mp).stop_zones if mp is not None else ()
-        parts = []
-        for path in paths:
-            if on_recording is not None:
-                on_recording(name, path, done, total)
-            parts.append(label_recording(load_tracks(path), zones, config, scenario=name))
-            done += 1
+    for name, _zones, parts in label_scenarios(label, data, scenario_names, on_recording):
         folder = Path(out) / name
         folder.mkdir(parents=True, exist_ok=True)
         for stale in folder.glob("*.npz"):

@@ -15,9 +15,10 @@ that loads in well under a second per recording. The cache layout is ``DIR/<scen
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from idenet_infer.tracks import Tracks
 from idenet_train.labels import NEGATIVE, POSITIVE, LabelConfig, label_pairs
 from idenet_train.maps import StopZone
 from idenet_train.splits import split_of
+
+#: What a caller's labelling returns per recording (:func:`label_scenarios`).
+T = TypeVar("T")
 
 
 def ragged_rows(begin: np.ndarray, lengths: np.ndarray) -> np.ndarray:
@@ -121,6 +125,44 @@ def empty_samples() -> Samples:
 
 def _scenario_of(tracks: Tracks) -> str:
     return Path(tracks.source).parent.name
+
+
+def label_scenarios(
+    label: Callable[[str, Path, Tracks, Sequence[StopZone]], T],
+    data: str | Path | None = None,
+    scenario_names: Sequence[str] | None = None,
+    on_recording: Callable[[str, Path, int, int], None] | None = None,
+    *,
+    yield_signs: bool = False,
+) -> Iterator[tuple[str, tuple[StopZone, ...] | None, list[T]]]:
+    """Each chosen scenario's recordings run through ``label(scenario, path, tracks, stop_zones)``: the walk
+    that ``idenet label`` (:func:`idenet_train.cache.build_cache`) and ``idenet label-stats``
+    (:func:`idenet_train.label_stats.label_stats`) share.
+
+    Yields ``(scenario, stop_zones, results)`` once all of a scenario's recordings are done, so a caller can
+    replace a scenario's files only when every recording of it has been read; ``stop_zones`` is None when
+    the scenario has no map (no stop rule). The root and scenarios resolve as in
+    :func:`~idenet_infer.layout.scenario_recordings`; ``yield_signs`` reads yield signs' reference lines as
+    stop positions too. ``on_recording(scenario, path, done, total)`` is called before each recording (for
+    a progress bar). Raises :class:`~idenet_infer.layout.DataError` for a bad root or scenario and
+    :class:`~idenet_infer.tracks.TrackFileError` / ``OSError`` for an unreadable track file or map.
+    """
+    from idenet_infer.layout import map_path, scenario_recordings
+    from idenet_infer.tracks import load_tracks
+    from idenet_train.maps import load_map
+
+    root, files = scenario_recordings(data, scenario_names)
+    total, done = sum(len(f) for f in files.values()), 0
+    for name, paths in files.items():
+        found = map_path(root, name)
+        zones = tuple(load_map(found, yield_signs=yield_signs).stop_zones) if found is not None else None
+        results = []
+        for path in paths:
+            if on_recording is not None:
+                on_recording(name, path, done, total)
+            results.append(label(name, path, load_tracks(path), zones or ()))
+            done += 1
+        yield name, zones, results
 
 
 def label_recording(

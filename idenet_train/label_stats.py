@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_infer.layout import map_path, recording_name, scenario_recordings
-from idenet_infer.tracks import Tracks, load_tracks
-from idenet_train.dataset import balanced_counts
+from idenet_infer.layout import recording_name
+from idenet_infer.tracks import Tracks
+from idenet_train.dataset import balanced_counts, label_scenarios
 from idenet_train.labels import (
     NEGATIVE,
     NOT_SURE,
@@ -39,7 +39,7 @@ from idenet_train.labels import (
     LabelConfig,
     label_pairs,
 )
-from idenet_train.maps import StopZone, load_map, stop_sources
+from idenet_train.maps import StopZone, stop_sources
 
 
 @dataclass(frozen=True)
@@ -240,20 +240,14 @@ def label_stats(
     :class:`~idenet_infer.tracks.TrackFileError` / ``OSError`` for an unreadable track file or map.
     """
     config = config or LabelConfig()
-    root, files = scenario_recordings(data, scenario_names)
-    total, done = sum(len(f) for f in files.values()), 0
-    out = []
-    for name, paths in files.items():
-        mp = map_path(root, name)
-        zones = load_map(mp, yield_signs=yield_signs).stop_zones if mp is not None else ()
-        rows = []
-        for path in paths:
-            if on_recording is not None:
-                on_recording(name, path, done, total)
-            rows.append(recording_label_stats(load_tracks(path), zones, config, recording=recording_name(path)))
-            done += 1
-        out.append(ScenarioLabelStats(name, stop_sources(zones) if mp is not None else None, rows))
-    return out
+
+    def label(scenario: str, path: Path, tracks: Tracks, zones: Sequence[StopZone]) -> RecordingLabelStats:
+        return recording_label_stats(tracks, zones, config, recording=recording_name(path))
+
+    walk = label_scenarios(label, data, scenario_names, on_recording, yield_signs=yield_signs)
+    return [
+        ScenarioLabelStats(name, stop_sources(zones) if zones is not None else None, rows) for name, zones, rows in walk
+    ]
 
 
 def totals(stats: Sequence[ScenarioLabelStats]) -> dict[str, object]:
