@@ -40,7 +40,10 @@ def analyze(
     train and test, each type's motion and order, and the training curves; the numbers behind them and
     the paper's claims checked one by one go to OUT/type_analysis.json (the verdicts also to stderr).
 
-    Example: idenet analyze models/idenet.pt --data cache/labels --out docs/figures --run runs/small
+    Example:
+
+    \b
+      idenet analyze models/idenet.pt --data cache/labels --out docs/figures --run runs/small
     """
     try:
         import scipy  # noqa: F401  (KDE)
@@ -89,7 +92,10 @@ def type_check(
     """Are the types stable and robust? Names given on train, val and test separately with their margins;
     per-frame type agreement under a mirror image, a rotation and position noise; train/test share gap.
 
-    Example: idenet type-check runs/v2/best.pt --data cache/labels --json type_check.json
+    Example:
+
+    \b
+      idenet type-check runs/v2/best.pt --data cache/labels --json type_check.json
     """
     import json
 

@@ -63,8 +63,11 @@ def evaluate(
 ) -> None:
     """Score CHECKPOINT on the recordings of SPLIT (every co-present pair and the paper's balanced subset).
 
-    Examples: idenet evaluate models/idenet.pt --data cache/labels --split test --json test.json;
-    idenet evaluate runs/v2/best.pt --data cache/labels --split val --baselines --json val.json
+    Examples:
+
+    \b
+      idenet evaluate models/idenet.pt --data cache/labels --split test --json test.json
+      idenet evaluate runs/v2/best.pt --data cache/labels --split val --baselines --json val.json
     """
     from idenet_train.cache import load_split, resolve_cache, resolve_scenarios
     from idenet_train.checkpoint import load_checkpoint

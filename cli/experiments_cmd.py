@@ -40,7 +40,10 @@ def experiments(
 ) -> None:
     """ST-Block x setting x scenario grid, preprocessing and multi-task ablations, type shares.
 
-    Example: idenet experiments --data cache/labels --out docs/RESULTS.md --epochs 3
+    Example:
+
+    \b
+      idenet experiments --data cache/labels --out docs/RESULTS.md --epochs 3
     """
     from idenet_train.cache import resolve_cache
     from idenet_train.experiments import Budget, run_experiments

@@ -37,7 +37,10 @@ def explain(
     """Each rule's reading of one pair: collision point, TTC interval, standstills and front-zone passes, the
     verdicts, the window, and which choice of docs/LABELS.md decided the label.
 
-    Example: idenet explain DATA/recorded_trackfiles/DR_USA_Intersection_MA/vehicle_tracks_000.csv.gz --pair 63-65
+    Example:
+
+    \b
+      idenet explain DATA/recorded_trackfiles/DR_USA_Intersection_MA/vehicle_tracks_000.csv.gz --pair 63-65
     """
     from idenet_infer.layout import map_for
     from idenet_infer.tracks import TrackFileError, load_tracks

@@ -27,7 +27,10 @@ def export(
 ) -> None:
     """Export the whether/when/what part of a checkpoint to ONNX, checked against torch before writing.
 
-    Example: idenet export models/idenet.pt --out idenet_infer/model/idenet.onnx
+    Example:
+
+    \b
+      idenet export models/idenet.pt --out idenet_infer/model/idenet.onnx
     """
     from idenet_export.pipeline import export_checkpoint
 

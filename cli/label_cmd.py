@@ -118,7 +118,11 @@ def label_stats(
     the paper's l_start, all before balancing.
 
     Labels exactly as `idenet label` does but caches nothing; also prints the counts balancing keeps.
-    Example: idenet label-stats --data ../shared/interaction --json label_stats.json
+
+    Example:
+
+    \b
+      idenet label-stats --data ../shared/interaction --json label_stats.json
     """
     from rich.console import Console
 

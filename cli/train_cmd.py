@@ -59,7 +59,10 @@ def train(
 ) -> None:
     """Train IDE-Net on the training recordings and select on the validation recordings.
 
-    Example: idenet train --data cache/labels --config small --out runs/small
+    Example:
+
+    \b
+      idenet train --data cache/labels --config small --out runs/small
     """
     from idenet_infer.layout import short_name
     from idenet_train.cache import load_split, resolve_cache, resolve_scenarios

@@ -116,7 +116,8 @@ def tag_dataset(
     Raises:
         DatasetError: before tagging anything: ``workers`` below 1, ``out`` of another suffix, a missing
             extra (pyarrow for Parquet, ray for ``ray_address``), no ``root`` or no recordings under it,
-            ``out`` naming an input, another run on the same ``out``, or parts of another model or settings.
+            two files that are the same recording (``000.csv`` and ``000.csv.gz``), ``out`` naming an
+            input, another run on the same ``out``, or parts of another model or settings.
         ModelError: ``model`` is not a usable IDE-Net model.
         KeyboardInterrupt: Ctrl-C, SIGTERM or SIGHUP; finished parts are kept, no table is merged.
 

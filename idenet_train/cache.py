@@ -9,9 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from idenet_infer.layout import DataError, is_dataset_root, short_name
 from idenet_train.dataset import Samples, load_samples
+
+if TYPE_CHECKING:
+    from idenet_infer.tracks import Tracks
+    from idenet_train.maps import StopZone
 
 #: Per scenario, the paper's balanced counts: name, #samples, #positive, #negative, #not-sure.
 ScenarioCounts = tuple[str, int, int, int, int]
@@ -41,7 +46,7 @@ def build_cache(
 
     config = LabelConfig()
 
-    def label(scenario: str, path: Path, tracks, zones) -> Samples:
+    def label(scenario: str, path: Path, tracks: Tracks, zones: Sequence[StopZone]) -> Samples:
         return label_recording(tracks, zones, config, scenario=scenario)
 
     stats = []

@@ -580,3 +580,30 @@ def test_average_weights_tool_writes_the_mean_of_the_weights_and_refuses_what_ca
         err = capsys.readouterr().err
         assert err.startswith("error: ") and message in err and err.count("\n") == 1
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_a_car_still_standing_when_the_pair_ends_does_not_stand_again_at_0_m() -> None:
+    from tools.false_waits import next_standstill_m
+
+    x = np.r_[np.zeros(20), np.arange(1.0, 21.0), np.full(15, 20.0), np.arange(21.0, 26.0)]  # stand, drive, stand
+    standing = np.r_[np.ones(20, bool), np.zeros(20, bool), np.ones(15, bool), np.zeros(5, bool)]
+    y = np.zeros_like(x)
+    assert next_standstill_m(x, y, standing, 10) == 19.0  # from the first moving step (x = 1) to x = 20
+    assert next_standstill_m(x, y, standing, 20) == 19.0
+    assert next_standstill_m(x, y, standing, 45) == np.inf  # no standstill after the last one
+    assert next_standstill_m(x, y, np.ones(60, bool), 10) == np.inf  # never moves again
+
+
+def test_thresholds_per_group_are_each_groups_best_and_none_without_one() -> None:
+    from tools.threshold_bounds import best_cut, f1, group_cuts, grouped_decisions
+
+    whether = np.array([1, 0, 1, 0, 0, 0], np.int8)
+    p = np.array([0.9, 0.35, 0.45, 0.2, 0.955, 0.1])
+    groups = np.array(["a", "a", "a", "a", "b", "b"])  # b has no positive
+    cuts = group_cuts(whether, p, groups)
+    assert cuts["a"] == 0.35 and cuts["b"] == np.inf  # the lowest cut that calls both positives only; b: none
+    assert f1(whether[groups == "b"], p[groups == "b"] > 0.96) == 0.0  # undefined F1 scores 0, no error
+    decided = grouped_decisions(p, groups, cuts)
+    assert decided.tolist() == [True, False, True, False, False, False]
+    assert grouped_decisions(p, groups, {"a": 0.35}).tolist()[4:] == [False, False]  # no cut: nothing called
+    assert best_cut(whether, p) == 0.35

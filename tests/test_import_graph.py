@@ -91,7 +91,8 @@ def test_idenet_tag_runs_without_training_packages(tmp_path: Path) -> None:
 
 
 def test_idenet_tag_help_loads_neither_numpy_nor_onnxruntime() -> None:
-    """Help is printed in about 0.15 s CPU because the tagging packages are imported only to tag."""
+    """Help is printed in about 0.12 s CPU because the tagging packages are imported only to tag, and the help
+    is click's plain text, not rich's (tests/bench/test_bench_help.py)."""
     proc = _run(
         (),
         """
@@ -100,7 +101,7 @@ def test_idenet_tag_help_loads_neither_numpy_nor_onnxruntime() -> None:
         sys.argv = ["idenet-tag", "--help"]
         with contextlib.redirect_stdout(io.StringIO()) as out, contextlib.suppress(SystemExit):
             main()
-        heavy = sorted({m.split(".")[0] for m in sys.modules} & {"numpy", "onnxruntime", "idenet_infer"})
+        heavy = sorted({m.split(".")[0] for m in sys.modules} & {"numpy", "onnxruntime", "idenet_infer", "rich"})
         print("Usage" in out.getvalue(), "loaded:", ",".join(heavy) or "none")
         """,
     )

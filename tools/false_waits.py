@@ -138,17 +138,22 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
 
 
 def next_standstill_m(x: np.ndarray, y: np.ndarray, standing: np.ndarray, after: int) -> float:
-    """Driving distance from step ``after`` to the first step of the track's next standstill of at least
-    :data:`AGAIN_S` (inf where none follows)."""
+    """Driving distance from the first moving step at or after ``after`` to the first step of the track's
+    next standstill of at least :data:`AGAIN_S` (inf where none follows, or the car never moves again: a
+    standstill cut off by the end of the pair's common time goes on at ``after``)."""
     need = round(AGAIN_S / STEP_S)
-    rest = standing[after:].astype(np.int64)
+    moving = np.flatnonzero(~standing[after:])
+    if not len(moving):
+        return np.inf
+    start = after + int(moving[0])
+    rest = standing[start:].astype(np.int64)
     if len(rest) < need:
         return np.inf
     full = np.flatnonzero(np.convolve(rest, np.ones(need, np.int64), "valid") == need)
     if not len(full):
         return np.inf
-    k = after + int(full[0])
-    return float(np.hypot(np.diff(x[after : k + 1]), np.diff(y[after : k + 1])).sum())
+    k = start + int(full[0])
+    return float(np.hypot(np.diff(x[start : k + 1]), np.diff(y[start : k + 1])).sum())
 
 
 def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule: LabelConfig) -> list[list[str]]:

@@ -2,7 +2,7 @@
 help (the same app and text with ``rich_markup_mode="rich"``), alternating round after round.
 
 Issue 14 asks for at most 0.20 s CPU. The rich help imports rich's markdown renderer and typer's help
-layout (about 0.1 s on the 2-core VM) before it prints a line, so both apps print their help with click's
+layout (about 0.14 s more on the 2-core VM) before it prints a line, so both apps print their help with click's
 plain formatter. Run (figures in docs/BENCHMARKS.md)::
 
     python -m pytest tests/bench/test_bench_help.py --benchmark-enable -s -p no:cacheprovider
