@@ -4,6 +4,8 @@ For FT vehicle_tracks_000, 1 thread, CPU seconds (medians of 5):
 
 - imports: ``python -c`` importing what a tagging run imports (the command, rich, numpy, onnxruntime),
   less a bare interpreter;
+- parsing: the command line of ``idenet-tag FT/vehicle_tracks_000.csv.gz --out events.csv --threads 1``
+  parsed up to the command's first line (typer 0.29 converts each option through pydantic);
 - model: building the onnxruntime session of the shipped model;
 - reading: ``load_tracks`` of the gzipped CSV;
 - network: the FLOPs of the batches ``Tagger`` runs (the matrix products torch counts, plus the LSTMs',
@@ -35,6 +37,23 @@ REPO = Path(__file__).resolve().parents[2]
 #: the checkout first; idenet_cli comes from the installed project (or an entry already on PYTHONPATH)
 ENV = os.environ | {"PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
 TAG_IMPORTS = "import idenet_cli.tag, rich.progress, rich.table, idenet_infer.tagger"
+#: CPU seconds from handing typer the command line to the command's first call (imports done before).
+PARSE = """
+import sys, time
+import idenet_cli.tag as tag, idenet_infer.tagger
+reached = []
+def first_call(*args, **kwargs):
+    reached.append(time.process_time())
+    raise SystemExit(0)
+tag.build_options = first_call
+sys.argv = ["idenet-tag", sys.argv[1], "--out", "events.csv", "--threads", "1"]
+start = time.process_time()
+try:
+    tag.app(standalone_mode=False)
+except SystemExit:
+    pass
+print(reached[0] - start)
+"""
 
 
 def child_cpu_s(code: str) -> float:
@@ -42,6 +61,14 @@ def child_cpu_s(code: str) -> float:
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, env=ENV)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+
+
+def parse_cpu_s(recording: Path) -> float:
+    """:data:`PARSE` in a fresh interpreter: what typer costs a run once everything is imported."""
+    proc = subprocess.run(
+        [sys.executable, "-c", PARSE, str(recording)], cwd=REPO, check=True, env=ENV, capture_output=True, text=True
+    )
+    return float(proc.stdout)
 
 
 def median_cpu_s(work, rounds: int = 5) -> float:
@@ -93,6 +120,7 @@ def test_bench_floor_of_tagging_a_recording(benchmark, data_root: Path) -> None:
     def measure() -> dict[str, float]:
         bare = np.median([child_cpu_s("pass") for _ in range(5)])
         imports = np.median([child_cpu_s(TAG_IMPORTS) for _ in range(5)]) - bare
+        parsing = float(np.median([parse_cpu_s(path) for _ in range(5)]))
         session = median_cpu_s(lambda: Tagger(threads=1))
         reading = median_cpu_s(lambda: load_tracks(path))
         tagger = Tagger(threads=1)
@@ -102,6 +130,7 @@ def test_bench_floor_of_tagging_a_recording(benchmark, data_root: Path) -> None:
         rate = matmul_rate_flops()
         return {
             "imports_s": float(imports),
+            "parsing_s": parsing,
             "session_s": session,
             "reading_s": reading,
             "network_s": network,
@@ -113,7 +142,8 @@ def test_bench_floor_of_tagging_a_recording(benchmark, data_root: Path) -> None:
     figures = benchmark.pedantic(measure, rounds=1, iterations=1)
     benchmark.extra_info.update(figures, load=os.getloadavg()[0])
     print(
-        f"\nFT 000, 1 thread: imports {figures['imports_s']:.3f} s, session {figures['session_s']:.3f} s, reading "
+        f"\nFT 000, 1 thread: imports {figures['imports_s']:.3f} s, parsing {figures['parsing_s']:.3f} s, session "
+        f"{figures['session_s']:.3f} s, reading "
         f"{figures['reading_s']:.3f} s, network {figures['network_s']:.3f} s for {figures['network_gflop']:.2f} GFLOP "
         f"({figures['network_gflop'] / figures['network_s']:.1f} GFLOP/s; matmul rate "
         f"{figures['matmul_gflop_per_s']:.0f} GFLOP/s, so {figures['network_floor_s']:.3f} s at that rate); "
