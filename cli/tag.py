@@ -6,8 +6,9 @@ either tag one file (:func:`_tag_recording`: load the model once, load, tag, wri
 hand a folder to :func:`idenet_infer.dataset_tagging.tag_dataset` (:func:`_tag_folder`), which owns the
 parallelism, resume and per-recording failures, so the command only adds the progress bar and summary.
 Plotting (:mod:`idenet_viz`, extra ``idenet[viz]``) is imported only when ``--plot`` is given, so the
-command works with the SDK alone. The SDK (numpy, onnxruntime) and rich's consoles are imported where they
-are used, so ``--help`` costs typer alone (0.16-0.18 s CPU instead of 0.35).
+command works with the SDK alone. The SDK (numpy, onnxruntime) is imported where it is used, so ``--help``
+costs typer alone (0.12 s CPU; tests/bench/test_bench_help.py), and rich only for what needs it: the progress
+bar on a terminal and the summary table; messages are plain lines.
 
 User mistakes end in one ``error: ...`` line on stderr and exit status 1 (2 for malformed options);
 never a traceback.
@@ -16,9 +17,11 @@ never a traceback.
 from __future__ import annotations
 
 import functools
+import sys
 import warnings
+from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
 
@@ -32,6 +35,8 @@ if TYPE_CHECKING:  # imported where they are used: --help needs none of them (mo
     from idenet_infer.dataset_tagging import DatasetReport
     from idenet_infer.readers import Cases
     from idenet_infer.tracks import Tracks
+
+T = TypeVar("T")
 
 HELP = (
     "Tag whether, when and what vehicle pairs of an INTERACTION recording, or of a whole dataset, interact.\n\n"
@@ -78,35 +83,56 @@ TOP_EVENTS = 10
 DEFAULT_THREADS = 1  # a second thread buys no time on a whole recording and costs CPU (docs/BENCHMARKS.md)
 
 
+def _say(text: str, *, err: bool = True) -> None:
+    """One message as it is, on stderr (or stdout): plain text needs no rich."""
+    typer.echo(text, err=err)
+
+
 @functools.cache
 def _console(stderr: bool) -> Console:
-    """The rich console of stdout or stderr; it resolves the stream at print time (test runners swap it)."""
+    """The rich console of stdout or stderr (the progress bar, the summary table); it resolves the stream at
+    print time (test runners swap it)."""
     from rich.console import Console
 
     return Console(stderr=stderr, highlight=False, soft_wrap=True)
 
 
-def _stdout() -> Console:
-    return _console(False)
+class _NoBar:
+    """:func:`_bar` off a terminal: the calls the command makes of a rich progress bar, nothing drawn and
+    rich not imported (a run writing to a log or a pipe)."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def add_task(self, *args: object, **fields: object) -> int:
+        return 0
+
+    def update(self, *args: object, **fields: object) -> None:
+        return None
+
+    def track(self, items: Iterable[T], **fields: object) -> Iterable[T]:
+        return items
 
 
-def _stderr() -> Console:
-    return _console(True)
-
-
-def _bar(verb: str, unit: str) -> Progress:
-    """A progress bar on stderr (only on a terminal): ``verb [=====] done/total unit elapsed``."""
+def _bar(verb: str, unit: str) -> Progress | _NoBar:
+    """A progress bar on stderr, only on a terminal: ``verb [=====] done/total unit elapsed``."""
+    if not sys.stderr.isatty():
+        return _NoBar()
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    console = _console(True)
     return Progress(
         TextColumn(verb),
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn(unit),
         TimeElapsedColumn(),
-        console=_stderr(),
+        console=console,
         transient=True,
-        disable=not _stderr().is_terminal,
+        disable=not console.is_terminal,
     )
 
 
@@ -120,7 +146,7 @@ def _tag_recording(tagger: Tagger, path: Path, options: TagOptions) -> TagResult
         warnings.simplefilter("ignore", TrackWarning)
         tracks = load_tracks(path, agent_types=options.agent_types)
         cases = f", {len(tracks.tracks)} cases" if isinstance(tracks, Cases) else ""
-        _stderr().print(f"{path}: {len(tracks.ids)} tracks{cases}, {len(tracks)} rows", markup=False)
+        _say(f"{path}: {len(tracks.ids)} tracks{cases}, {len(tracks)} rows")
         if options.list_what is not None:
             _list(tracks, options)
             return None
@@ -145,7 +171,7 @@ def _list(tracks: Tracks | Cases, options: TagOptions) -> None:
         head = [case_id] if prefix else []
         # ids come from the file: escaped, so a crafted one cannot drive the terminal
         lines += [",".join(escaped(v) for v in head + [r[c] for c in columns]) for r in rows]
-    _stdout().print("\n".join(lines), markup=False)
+    _say("\n".join(lines), err=False)
 
 
 def _tag_loaded(tagger: Tagger, tracks: Tracks | Cases, options: TagOptions) -> TagResults:
@@ -163,10 +189,10 @@ def _tag_loaded(tagger: Tagger, tracks: Tracks | Cases, options: TagOptions) -> 
         )
     pruned = sum(p.pruned for p in results)
     for message in results.warnings:
-        _stderr().print(f"warning: {message}", markup=False)
+        _say(f"warning: {message}")
     for id1, id2, reason in results.skipped:
-        _stderr().print(f"skipped pair {escaped(id1)}-{escaped(id2)}: {reason}", markup=False)
-    _stderr().print(
+        _say(f"skipped pair {escaped(id1)}-{escaped(id2)}: {reason}")
+    _say(
         f"tagged {len(results)} pairs: {len(results.interacting)} interacting; {pruned} never within "
         f"{tagger.info.proximity_m:g} m (not run through the network)"
     )
@@ -176,7 +202,7 @@ def _tag_loaded(tagger: Tagger, tracks: Tracks | Cases, options: TagOptions) -> 
     if options.frames is not None:  # the pairs stand for their frame rows: written column by column
         tables.append((options.frames, results.pairs, results.frame_columns))
     for (path_out, _, _), count in zip(tables, write_tables(tables), strict=True):
-        _stderr().print(f"wrote {path_out} ({count} rows)", markup=False)
+        _say(f"wrote {path_out} ({count} rows)")
     if options.plot is not None:
         _plot(tracks, results, options)
     return results
@@ -212,7 +238,7 @@ def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
                 interacting_only=options.pairs is None,
             )
     where = f"map {map_path}" if map_path is not None else "no map"
-    _stderr().print(f"wrote {len(written)} pictures of {len(chosen)} pairs to {options.plot} ({where})", markup=False)
+    _say(f"wrote {len(written)} pictures of {len(chosen)} pairs to {options.plot} ({where})")
 
 
 def _tag_folder(options: TagOptions) -> DatasetReport:
@@ -231,16 +257,15 @@ def _tag_folder(options: TagOptions) -> DatasetReport:
             agent_types=options.agent_types,
             progress=lambda u: bar.update(task, completed=u.finished, total=u.total, pairs=u.pairs),
         )
-    _stderr().print(
+    _say(
         f"{len(report.done)} recordings tagged, {len(report.skipped)} skipped (already in {report.parts_dir}), "
-        f"{len(report.failed)} failed",
-        markup=False,
+        f"{len(report.failed)} failed"
     )
     for note in report.notes:
-        _stderr().print(f"note: {note}", markup=False)
+        _say(f"note: {note}")
     for failure in report.failed:
-        _stderr().print(f"failed {failure.recording.scenario}/{failure.recording.name}: {failure.reason}", markup=False)
-    _stderr().print(f"wrote {report.out} ({report.rows} rows)", markup=False)
+        _say(f"failed {failure.recording.scenario}/{failure.recording.name}: {failure.reason}")
+    _say(f"wrote {report.out} ({report.rows} rows)")
     return report
 
 
@@ -251,10 +276,10 @@ def _summary(results: TagResults) -> None:
     from idenet_infer.errors import escaped
 
     interacting = results.interacting
-    _stdout().print(
+    _say(
         f"{results.source}: {len(results)} pairs, {len(interacting)} interacting "
         f"(model {escaped(results.model_version)})",
-        markup=False,
+        err=False,
     )
     if not interacting:
         return
@@ -266,7 +291,7 @@ def _summary(results: TagResults) -> None:
         frames = f"{w.start_frame}-{w.end_frame}" if w else "-"
         seconds = f"{w.start_timestamp_ms / 1000:.1f}-{w.end_timestamp_ms / 1000:.1f}" if w else "-"
         table.add_row(f"{p.track_id_1}-{p.track_id_2}", f"{p.p_interacting:.2f}", frames, seconds, p.pattern or "-")
-    _stdout().print(table)
+    _console(False).print(table)
 
 
 def _version(ctx: typer.Context, value: bool) -> None:
@@ -296,13 +321,13 @@ def _print_version(model: Path | None) -> None:
         package = version("idenet")
     except PackageNotFoundError:
         package = "(not installed)"
-    _stdout().print(f"idenet-tag {package}", markup=False)
+    _say(f"idenet-tag {package}", err=False)
     try:
         lines = Tagger(model, threads=1).info.describe()  # model-supplied strings come back escaped
     except USER_ERRORS as err:
-        _stderr().print(f"error: {err}", markup=False)
+        _say(f"error: {err}")
         raise typer.Exit(EXIT_BAD_INPUT) from None
-    _stdout().print("\n".join(lines), markup=False)
+    _say("\n".join(lines), err=False)
     raise typer.Exit(0)
 
 
@@ -396,10 +421,9 @@ def tag(
             report = _tag_folder(options)
             if not report.ok:
                 total = len(report.done) + len(report.skipped) + len(report.failed)
-                _stderr().print(
+                _say(
                     f"error: {len(report.failed)} of {total} recordings failed (reasons above); "
-                    "rerun the same command to retry them",
-                    markup=False,
+                    "rerun the same command to retry them"
                 )
                 raise typer.Exit(EXIT_BAD_INPUT)
             return
@@ -408,7 +432,7 @@ def tag(
             _summary(results)
     except (*USER_ERRORS, KeyError, ImportError) as err:  # KeyError: idenet_viz names an unknown track
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
-        _stderr().print(f"error: {message}", markup=False)
+        _say(f"error: {message}")
         raise typer.Exit(EXIT_BAD_INPUT) from None
 
 

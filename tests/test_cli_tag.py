@@ -316,3 +316,23 @@ def test_the_dataset_test_file_tags_from_the_command_line(data_root: Path, tmp_p
     result = invoke(path, "--out", out)
     assert result.exit_code == 0, result.stderr
     assert len(read_csv(out)) > 0
+
+
+def test_the_progress_bar_is_rich_on_a_terminal_and_nothing_elsewhere(monkeypatch: pytest.MonkeyPatch) -> None:
+    import io
+
+    from idenet_cli.tag import _bar
+    from rich.progress import Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    monkeypatch.setattr("sys.stderr", io.StringIO())
+    with _bar("tagging", "pairs") as quiet:
+        task = quiet.add_task("tag", total=None)
+        quiet.update(task, completed=3, total=5)
+        assert list(quiet.track([1, 2], description="plot")) == [1, 2]
+    assert not isinstance(quiet, Progress)
+    monkeypatch.setattr("sys.stderr", Terminal())
+    assert isinstance(_bar("tagging", "pairs"), Progress)

@@ -90,6 +90,28 @@ def test_idenet_tag_runs_without_training_packages(tmp_path: Path) -> None:
     assert out.read_text().splitlines()[1].startswith("1,2,")
 
 
+def test_idenet_tag_writing_to_a_log_runs_without_rich(tmp_path: Path) -> None:
+    """Off a terminal there is no progress bar to draw and the messages are plain lines: rich (0.04 s of
+    imports) is not needed, and blocking it proves it is not loaded."""
+    track_file = scenes.write_csv(scenes.crossing(1.0), tmp_path / "vehicle_tracks_000.csv")
+    out = tmp_path / "events.csv"
+    proc = _run(
+        ("rich",),
+        """
+        import sys
+        from idenet_cli.tag import main
+        sys.argv = ["idenet-tag", *sys.argv[1:]]
+        main()
+        """,
+        str(track_file),
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_text().splitlines()[1].startswith("1,2,")
+    assert proc.stderr.splitlines()[-1] == f"wrote {out} (1 rows)"
+
+
 def test_idenet_tag_help_loads_neither_numpy_nor_onnxruntime() -> None:
     """Help is printed in about 0.12 s CPU because the tagging packages are imported only to tag, and the help
     is click's plain text, not rich's (tests/bench/test_bench_help.py)."""

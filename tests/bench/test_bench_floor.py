@@ -2,8 +2,8 @@
 
 For FT vehicle_tracks_000, 1 thread, CPU seconds (medians of 5):
 
-- imports: ``python -c`` importing what a tagging run imports (the command, rich, numpy, onnxruntime),
-  less a bare interpreter;
+- imports: ``python -c`` importing what a tagging run off a terminal imports (the command, numpy,
+  onnxruntime; rich only draws the progress bar on a terminal), less a bare interpreter;
 - parsing: the command line of ``idenet-tag FT/vehicle_tracks_000.csv.gz --out events.csv --threads 1``
   parsed up to the command's first line (typer 0.29 converts each option through pydantic);
 - model: building the onnxruntime session of the shipped model;
@@ -36,7 +36,7 @@ torch = pytest.importorskip("torch", reason="the FLOP count needs torch (pip ins
 REPO = Path(__file__).resolve().parents[2]
 #: the checkout first; idenet_cli comes from the installed project (or an entry already on PYTHONPATH)
 ENV = os.environ | {"PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
-TAG_IMPORTS = "import idenet_cli.tag, rich.progress, rich.table, idenet_infer.tagger"
+TAG_IMPORTS = "import idenet_cli.tag, idenet_infer.tagger"
 #: CPU seconds from handing typer the command line to the command's first call (imports done before).
 PARSE = """
 import sys, time
