@@ -303,7 +303,55 @@ class TemporalLSTM(nn.Module):
             agent_lengths = lengths.repeat_interleave(A)
             back, _ = self.backward_lstm(reverse_valid(seq, agent_lengths))
             out = torch.cat([out, reverse_valid(back, agent_lengths)], dim=-1)
+            if torch.onnx.is_in_onnx_export() and self.forward_lstm.hidden_size == self.backward_lstm.hidden_size:
+                out = OnnxBidirectionalLSTM.apply(out, seq, agent_lengths, *onnx_lstm_weights(self))
         return z + out.view(B, A, T, H).permute(0, 2, 1, 3)
+
+
+def onnx_lstm_weights(temporal: TemporalLSTM) -> tuple[Tensor, Tensor, Tensor]:
+    """The two directions' weights as one bidirectional ONNX LSTM takes them: W [2,4h,in], R [2,4h,h],
+    B [2,8h], gates reordered from torch's (input, forget, cell, output) to ONNX's (input, output, forget,
+    cell)."""
+
+    def onnx_gates(w: Tensor) -> Tensor:
+        i, f, g, o = w.chunk(4, dim=0)
+        return torch.cat([i, o, f, g], dim=0)
+
+    lstms = (temporal.forward_lstm, temporal.backward_lstm)
+    w = torch.stack([onnx_gates(m.weight_ih_l0) for m in lstms])
+    r = torch.stack([onnx_gates(m.weight_hh_l0) for m in lstms])
+    b = torch.stack([torch.cat([onnx_gates(m.bias_ih_l0), onnx_gates(m.bias_hh_l0)]) for m in lstms])
+    return w, r, b
+
+
+class OnnxBidirectionalLSTM(torch.autograd.Function):
+    """The export of :class:`TemporalLSTM`'s two directions as one ONNX LSTM node: ``direction``
+    bidirectional with each sequence's valid length (``sequence_lens``), which runs the backward direction
+    from each sequence's last valid step, exactly as :func:`reverse_valid` around a forward LSTM does. In
+    torch it returns ``out``, the two directions computed as above; in the graph the node replaces them and
+    the reversals (one LSTM call instead of two, no gathers: 4 % of the network, outputs identical)."""
+
+    @staticmethod
+    def forward(ctx, out: Tensor, seq: Tensor, lengths: Tensor, w: Tensor, r: Tensor, b: Tensor) -> Tensor:
+        return out
+
+    @staticmethod
+    def symbolic(g, out, seq, lengths, w, r, b):  # torch.onnx builds the node through g
+        hidden = w.type().sizes()[1] // 4
+        x = g.op("Transpose", seq, perm_i=[1, 0, 2])  # [T, N, in]: ONNX LSTMs are time-major
+        y, _, _ = g.op(
+            "LSTM",
+            x,
+            w,
+            r,
+            b,
+            g.op("Cast", lengths, to_i=6),
+            direction_s="bidirectional",
+            hidden_size_i=hidden,
+            outputs=3,
+        )
+        y = g.op("Transpose", y, perm_i=[2, 0, 1, 3])  # [T, 2, N, h] -> [N, T, 2, h]
+        return g.op("Reshape", y, g.op("Constant", value_t=torch.tensor([0, 0, -1])))  # [N, T, 2h]
 
 
 class SpatialTransformer(nn.Module):

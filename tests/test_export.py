@@ -81,6 +81,19 @@ def test_graph_holds_the_heads_but_not_the_trajectory_predictor(exported: tuple[
     assert weights < tag_part * 1.05 < sum(p.numel() for p in model.parameters())
 
 
+def test_the_temporal_lstm_is_one_bidirectional_node_over_each_sequences_valid_length(
+    exported: tuple[Path, Path],
+) -> None:
+    """Its two directions export as one ONNX LSTM with ``sequence_lens`` (no reversal gathers around a
+    second forward LSTM); parity at every export, on valid steps, shows it computes what torch does."""
+    lstms = [n for n in onnx.load(exported[1]).graph.node if n.op_type == "LSTM"]
+    assert len(lstms) == 1
+    attributes = {a.name: onnx.helper.get_attribute_value(a) for a in lstms[0].attribute}
+    assert attributes["direction"] == b"bidirectional" and attributes["hidden_size"] == 8
+    assert len(lstms[0].input) >= 5 and lstms[0].input[4]  # sequence_lens: each agent's valid steps
+    assert [n.op_type for n in onnx.load(DEFAULT_MODEL).graph.node].count("LSTM") == 1  # the shipped graph too
+
+
 def test_metadata_carries_what_inference_needs(exported: tuple[Path, Path]) -> None:
     _, out = exported
     props = {p.key: p.value for p in onnx.load(out).metadata_props}
