@@ -273,6 +273,13 @@ def mlp(d_in: int, d_hidden: int, d_out: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d_in, d_hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(d_hidden, d_out))
 
 
+def mean_of_agents(z: Tensor) -> Tensor:
+    """The two agents' mean of [B, T, 2, H]: ``(z_1 + z_2) / 2``, bit for bit ``z.mean(dim=2)`` in torch, but
+    exported as two slices and an add, which onnxruntime runs 4 % of the network faster than its
+    ReduceMean over the strided agent axis (docs/BENCHMARKS.md)."""
+    return (z[:, :, 0] + z[:, :, 1]) * 0.5
+
+
 def reverse_valid(x: Tensor, lengths: Tensor) -> Tensor:
     """Reverse each sequence of [N, T, H] inside its valid length, leaving the padding in place.
 
@@ -451,7 +458,7 @@ class IDENet(nn.Module):
         lengths = mask.sum(dim=1)
         cfg = self.cfg
         x = preprocess(raw, mask, cfg, angle, mirror)
-        h = self.interaction(x, mask, lengths).mean(dim=2)  # [B, T, H]
+        h = mean_of_agents(self.interaction(x, mask, lengths))  # [B, T, H]
         m = mask.unsqueeze(-1)
         mean_pool = (h * m).sum(1) / lengths.clamp(min=1).unsqueeze(-1)
         max_pool = h.masked_fill(~m, -1e4).amax(dim=1)
