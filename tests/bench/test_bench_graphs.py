@@ -10,7 +10,8 @@ median. ``IDENET_BENCH_GRAPH`` names the other graph, e.g. the shipped file of a
     IDENET_BENCH_GRAPH=/tmp/before.onnx python -m pytest tests/bench/test_bench_graphs.py --benchmark-enable -s \
         -p no:cacheprovider
 
-Figures in docs/BENCHMARKS.md.
+``IDENET_BENCH_GRAPH_NEW`` replaces the shipped graph in that comparison (to measure one rewrite of
+several). Figures in docs/BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ def test_bench_shipped_graph_against_another_export(benchmark, data_root: Path) 
     other = os.environ.get("IDENET_BENCH_GRAPH")
     if not other:
         pytest.skip("set IDENET_BENCH_GRAPH to another ONNX export (e.g. git show REV:idenet_infer/model/idenet.onnx)")
-    taggers = {"other": Tagger(other, threads=1), "shipped": Tagger(DEFAULT_MODEL, threads=1)}
+    shipped = os.environ.get("IDENET_BENCH_GRAPH_NEW") or DEFAULT_MODEL
+    taggers = {"other": Tagger(other, threads=1), "shipped": Tagger(shipped, threads=1)}
     batches = recording_batches(data_root / "recorded_trackfiles" / RECORDING, taggers["shipped"])
     difference = 0.0
     for raw, mask in batches:
