@@ -71,11 +71,13 @@ def test_blocker_really_blocks() -> None:
     assert proc.returncode != 0 and "torch is blocked in this test" in proc.stderr
 
 
-def test_idenet_tag_runs_without_training_packages(tmp_path: Path) -> None:
+def _tag_a_scene(tmp_path: Path, blocked: tuple[str, ...]) -> tuple[subprocess.CompletedProcess, Path]:
+    """``idenet-tag`` on a generated crossing with ``--out``, in a fresh interpreter where ``blocked`` cannot
+    be imported."""
     track_file = scenes.write_csv(scenes.crossing(1.0), tmp_path / "vehicle_tracks_000.csv")
     out = tmp_path / "events.csv"
     proc = _run(
-        TRAINING_ONLY,
+        blocked,
         """
         import sys
         from idenet_cli.tag import main
@@ -86,6 +88,11 @@ def test_idenet_tag_runs_without_training_packages(tmp_path: Path) -> None:
         "--out",
         str(out),
     )
+    return proc, out
+
+
+def test_idenet_tag_runs_without_training_packages(tmp_path: Path) -> None:
+    proc, out = _tag_a_scene(tmp_path, TRAINING_ONLY)
     assert proc.returncode == 0, proc.stderr
     assert out.read_text().splitlines()[1].startswith("1,2,")
 
@@ -93,20 +100,7 @@ def test_idenet_tag_runs_without_training_packages(tmp_path: Path) -> None:
 def test_idenet_tag_writing_to_a_log_runs_without_rich(tmp_path: Path) -> None:
     """Off a terminal there is no progress bar to draw and the messages are plain lines: rich (0.04 s of
     imports) is not needed, and blocking it proves it is not loaded."""
-    track_file = scenes.write_csv(scenes.crossing(1.0), tmp_path / "vehicle_tracks_000.csv")
-    out = tmp_path / "events.csv"
-    proc = _run(
-        ("rich",),
-        """
-        import sys
-        from idenet_cli.tag import main
-        sys.argv = ["idenet-tag", *sys.argv[1:]]
-        main()
-        """,
-        str(track_file),
-        "--out",
-        str(out),
-    )
+    proc, out = _tag_a_scene(tmp_path, ("rich",))
     assert proc.returncode == 0, proc.stderr
     assert out.read_text().splitlines()[1].startswith("1,2,")
     assert proc.stderr.splitlines()[-1] == f"wrote {out} (1 rows)"

@@ -20,7 +20,6 @@ Run (figures in docs/BENCHMARKS.md)::
 from __future__ import annotations
 
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -29,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.bench.child_cpu import run_measured
 from tests.bench.test_bench_engines import RECORDING, recording_batches
 
 torch = pytest.importorskip("torch", reason="the FLOP count needs torch (pip install 'idenet[train]')")
@@ -57,10 +57,8 @@ print(reached[0] - start)
 
 
 def child_cpu_s(code: str) -> float:
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, env=ENV)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    """CPU seconds of a fresh interpreter running ``code``."""
+    return run_measured([sys.executable, "-c", code], cwd=REPO, check=True, env=ENV)[1]
 
 
 def parse_cpu_s(recording: Path) -> float:

@@ -11,12 +11,12 @@ plain formatter. Run (figures in docs/BENCHMARKS.md)::
 from __future__ import annotations
 
 import os
-import resource
-import subprocess
 import sys
 
 import numpy as np
 import pytest
+
+from tests.bench.child_cpu import run_measured
 
 ROUNDS = 15
 
@@ -29,19 +29,14 @@ VARIANTS = {
 
 def help_cpu_s(code: str) -> float:
     """User + system CPU seconds of a fresh interpreter that runs ``code`` with ``--help``."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    proc = subprocess.run([sys.executable, "-c", code, "--help"], capture_output=True, text=True)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    proc, seconds = run_measured([sys.executable, "-c", code, "--help"], capture_output=True, text=True)
     assert proc.returncode == 0 and "Usage" in proc.stdout, proc.stderr
-    return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return seconds
 
 
 def bare_python_cpu_s() -> float:
     """CPU seconds of an interpreter that does nothing: the part of either figure no code of ours can cut."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    subprocess.run([sys.executable, "-c", "pass"], check=True)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return run_measured([sys.executable, "-c", "pass"], check=True)[1]
 
 
 def test_bench_idenet_tag_help(benchmark) -> None:

@@ -17,13 +17,13 @@ docs/BENCHMARKS.md.
 from __future__ import annotations
 
 import os
-import resource
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.bench.child_cpu import run_measured
 
 REPO = Path(__file__).resolve().parents[2]
 RECORDING = "DR_USA_Roundabout_FT/vehicle_tracks_000.csv.gz"
@@ -35,12 +35,10 @@ def command_cpu_s(checkout: Path, args: list[str]) -> float:
 
     A checkout from before ``cli/`` was installed as ``idenet_cli`` (5298a8e) runs ``python -m cli.tag``.
     """
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(checkout), os.environ.get("PYTHONPATH")])))
     module = "idenet_cli.tag" if '"idenet_cli" = "cli"' in (checkout / "pyproject.toml").read_text() else "cli.tag"
-    subprocess.run([sys.executable, "-m", module, *args], cwd=checkout, env=env, check=True, capture_output=True)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    command = [sys.executable, "-m", module, *args]
+    return run_measured(command, cwd=checkout, env=env, check=True, capture_output=True)[1]
 
 
 def same_tags(a: Path, b: Path) -> bool:
