@@ -188,6 +188,19 @@ def _warn(found: list[str], message: str) -> None:
 # ---- the file reader -----------------------------------------------------------------------------------
 
 
+#: What reading a damaged file raises: a truncated gzip stream EOFError, a corrupt one zlib.error.
+_UNREADABLE = (OSError, EOFError, gzip.BadGzipFile, zlib.error)
+
+
+def _reason(err: Exception) -> str:
+    """The library's message, naming gzip damage as such."""
+    if isinstance(err, EOFError):
+        return f"truncated gzip file: {err}"
+    if isinstance(err, (zlib.error, gzip.BadGzipFile)):
+        return f"corrupt gzip file: {err}"
+    return str(err)
+
+
 def _read_bytes(path: Path) -> bytes:
     """The file's text, refusing one over :data:`MAX_FILE_BYTES`: a plain file before reading it, a gzip
     file while decompressing (its ISIZE trailer is no guide: a truncated file ends in arbitrary bytes)."""
@@ -206,19 +219,6 @@ def _read_bytes(path: Path) -> bytes:
     if len(data) > limit:
         raise TrackFileError(too_big)
     return data.removeprefix(b"\xef\xbb\xbf")  # a UTF-8 byte-order mark (spreadsheet exports)
-
-
-#: What reading a damaged file raises: a truncated gzip stream EOFError, a corrupt one zlib.error.
-_UNREADABLE = (OSError, EOFError, gzip.BadGzipFile, zlib.error)
-
-
-def _reason(err: Exception) -> str:
-    """The library's message, naming gzip damage as such."""
-    if isinstance(err, EOFError):
-        return f"truncated gzip file: {err}"
-    if isinstance(err, (zlib.error, gzip.BadGzipFile)):
-        return f"corrupt gzip file: {err}"
-    return str(err)
 
 
 def read_header(path: Path) -> list[str]:

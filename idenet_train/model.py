@@ -275,7 +275,7 @@ def mlp(d_in: int, d_hidden: int, d_out: int, dropout: float) -> nn.Sequential:
 
 def mean_of_agents(z: Tensor) -> Tensor:
     """The two agents' mean of [B, T, 2, H]: ``(z_1 + z_2) / 2``, bit for bit ``z.mean(dim=2)`` in torch, but
-    exported as two slices and an add, which onnxruntime runs 4 % of the network faster than its
+    exported as two slices and an add, which onnxruntime runs about 3 % of the network faster than its
     ReduceMean over the strided agent axis (docs/BENCHMARKS.md)."""
     return (z[:, :, 0] + z[:, :, 1]) * 0.5
 
@@ -336,7 +336,8 @@ class OnnxBidirectionalLSTM(torch.autograd.Function):
     bidirectional with each sequence's valid length (``sequence_lens``), which runs the backward direction
     from each sequence's last valid step, exactly as :func:`reverse_valid` around a forward LSTM does. In
     torch it returns ``out``, the two directions computed as above; in the graph the node replaces them and
-    the reversals (one LSTM call instead of two, no gathers: 4 % of the network, outputs identical)."""
+    the reversals (one LSTM call instead of two, no gathers: about 6 % of the network, outputs identical;
+    docs/BENCHMARKS.md)."""
 
     @staticmethod
     def forward(ctx, out: Tensor, seq: Tensor, lengths: Tensor, w: Tensor, r: Tensor, b: Tensor) -> Tensor:
