@@ -49,6 +49,14 @@ def train(
             "drops window); repeat for several. For the model card's input ablation.",
         ),
     ] = None,
+    hidden: Annotated[
+        int | None,
+        typer.Option(
+            "--hidden",
+            min=4,
+            help="Override the preset's hidden size (a multiple of its attention heads) for a new model.",
+        ),
+    ] = None,
     finalize: Annotated[
         bool,
         typer.Option(
@@ -69,14 +77,16 @@ def train(
     from idenet_train.train import data_info, preset
     from idenet_train.train import train as run_training
 
-    if without:
+    for flag, what, asked in (("--without", "inputs", without), ("--hidden", "width", hidden)):
         for option, given in (("--init", init is not None), ("--resume", resume), ("--finalize", finalize)):
-            if given:
-                fail(f"--without sets the inputs of a new model; {option} keeps its checkpoint's inputs")
+            if asked and given:
+                fail(f"{flag} sets the {what} of a new model; {option} keeps its checkpoint's {what}")
     with user_errors():
         cfg = preset(config)
         if without:
             cfg = replace(cfg, model=without_inputs(cfg.model, without))
+        if hidden is not None:
+            cfg = replace(cfg, model=replace(cfg.model, hidden=hidden))
         cache = resolve_cache(data)
         names = resolve_scenarios(cache, scenario)
         train_set, val_set = load_split(cache, names, "train"), load_split(cache, names, "val")
