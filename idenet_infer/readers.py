@@ -25,16 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_infer.tracks import (
-    REQUIRED_COLUMNS,
-    TrackFileError,
-    Tracks,
-    TrackWarning,
-    read_csv_columns,
-    read_header,
-    read_interaction_csv,
-    tracks_from_columns,
-)
+from idenet_infer.track_csv import read_csv_columns, read_header, read_interaction_csv
+from idenet_infer.tracks import REQUIRED_COLUMNS, TrackFileError, Tracks, TrackWarning, tracks_from_columns
 
 #: Argoverse 2 scenarios are sampled at 10 Hz.
 AV2_FRAME_INTERVAL_MS = 100

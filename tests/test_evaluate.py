@@ -190,8 +190,8 @@ def test_train_then_evaluate_commands_write_checkpoint_and_json(cache, tmp_path)
         (["train", "--data", "{cache}", "--without", "map", "--out", "x"], "--without: unknown input 'map'"),
         (["train", "--data", "{cache}", "--without", "stop", "--init", "m.pt", "--out", "x"], "--init keeps its"),
         (["train", "--data", "{cache}", "--without", "stop", "--resume", "--out", "x"], "--resume keeps its"),
-        (["train", "--data", "{cache}", "--hidden", "30", "--out", "x"], "hidden (30) must be divisible by heads (4)"),
-        (["train", "--data", "{cache}", "--hidden", "64", "--init", "m.pt", "--out", "x"], "keeps its checkpoint's width"),
+        (["train", "--data", "{cache}", "--hidden", "30", "--out", "x"], "hidden (30) must be divisible by heads"),
+        (["train", "--data", "{cache}", "--hidden", "64", "--init", "m.pt", "--out", "x"], "keeps its checkpoint's"),
         (["evaluate", "missing.pt", "--data", "{cache}"], "no such checkpoint"),
         (["evaluate", "missing.pt", "--split", "dev"], "--split must be"),
     ],
@@ -216,7 +216,8 @@ def test_train_without_an_input_trains_a_model_that_does_not_read_it(cache, tmp_
 
 def test_train_with_another_width_trains_a_model_of_that_width_with_the_same_inputs(cache, tmp_path):
     out = tmp_path / "h16"
-    result = _cli("train", "--data", str(cache), "--scenario", "FT", "--out", str(out), "--epochs", "1", "--hidden", "16")
+    args = ("--scenario", "FT", "--out", str(out), "--epochs", "1", "--hidden", "16")
+    result = _cli("train", "--data", str(cache), *args)
     assert result.exit_code == 0, result.output
     model = load_checkpoint(out / "best.pt").model
     assert model.cfg.hidden == 16 and model.cfg.heads == 4

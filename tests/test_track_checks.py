@@ -10,7 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
-import idenet_infer.tracks as tracks_module
+import idenet_infer.track_csv as track_csv
 from idenet_infer import Tagger, load_tracks, tracks_from_columns
 from idenet_infer.tracks import TrackFileError, TrackWarning
 from tests import scenes
@@ -145,7 +145,7 @@ def test_widths_that_are_lengths_are_warned_about(scene):
 def test_a_file_beyond_the_size_limit_is_refused_before_reading_naming_the_limit(tmp_path, scene, monkeypatch):
     plain = scenes.write_csv(scene, tmp_path / "t.csv")
     packed = scenes.write_csv(scene, tmp_path / "t.csv.gz")
-    monkeypatch.setattr(tracks_module, "MAX_FILE_BYTES", 2**20 // 4)
+    monkeypatch.setattr(track_csv, "MAX_FILE_BYTES", 2**20 // 4)
     big = plain.read_bytes() * 20
     plain.write_bytes(big)
     packed.write_bytes(gzip.compress(big))
