@@ -24,9 +24,9 @@ USER_ERRORS = (OSError, ValueError)
 
 def fail(message: str) -> NoReturn:
     """One ``error:`` line on stderr, then exit 1."""
-    from idenet_infer.errors import EXIT_BAD_INPUT
+    from idenet_infer.errors import EXIT_BAD_INPUT, printable
 
-    typer.echo(f"error: {message}", err=True)
+    typer.echo(f"error: {printable(message)}", err=True)  # it may quote a file's contents
     raise typer.Exit(EXIT_BAD_INPUT)
 
 

@@ -84,8 +84,11 @@ DEFAULT_THREADS = 1  # a second thread buys no time on a whole recording and cos
 
 
 def _say(text: str, *, err: bool = True) -> None:
-    """One message as it is, on stderr (or stdout): plain text needs no rich."""
-    typer.echo(text, err=err)
+    """One message on stderr (or stdout), its control characters escaped (it may quote a file's ids):
+    plain text needs no rich."""
+    from idenet_infer.errors import printable
+
+    typer.echo(printable(text), err=err)
 
 
 @functools.cache
@@ -152,6 +155,10 @@ def _tag_recording(tagger: Tagger, path: Path, options: TagOptions) -> TagResult
             return None
         if options.plot is not None and isinstance(tracks, Cases):
             raise ValueError(f"{path}: --plot draws one recording; a case file holds {len(tracks.tracks)} cases")
+        if options.plot is not None and options.map_path is not None:  # a bad map: refused before any tagging
+            from idenet_viz.map_layer import load_scenario_map
+
+            load_scenario_map(options.map_path)  # cached: the pictures read it again for free
         return _tag_loaded(tagger, tracks, options)
 
 
@@ -176,14 +183,20 @@ def _list(tracks: Tracks | Cases, options: TagOptions) -> None:
 
 def _tag_loaded(tagger: Tagger, tracks: Tracks | Cases, options: TagOptions) -> TagResults:
     from idenet_infer.errors import escaped
+    from idenet_infer.readers import Cases
 
+    from .tag_options import parse_pairs
     from .tag_output import write_tables
 
+    wanted = options.pairs
+    if options.pairs_text is not None:  # split each item where it names two of the recording's ids
+        parts = [part for _, part in tracks] if isinstance(tracks, Cases) else [tracks]
+        wanted = parse_pairs(options.pairs_text, {str(i) for part in parts for i in part.ids})
     with _bar("tagging", "pairs") as bar:
         task = bar.add_task("tag", total=None)
         results = tagger.tag(
             tracks,
-            options.pairs,
+            wanted,
             min_overlap_s=options.min_overlap_s,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
@@ -263,6 +276,8 @@ def _tag_folder(options: TagOptions) -> DatasetReport:
     )
     for note in report.notes:
         _say(f"note: {note}")
+    for _, message in report.warnings:
+        _say(f"warning: {message}")
     for failure in report.failed:
         _say(f"failed {failure.recording.scenario}/{failure.recording.name}: {failure.reason}")
     _say(f"wrote {report.out} ({report.rows} rows)")
@@ -290,7 +305,8 @@ def _summary(results: TagResults) -> None:
         w = p.window
         frames = f"{w.start_frame}-{w.end_frame}" if w else "-"
         seconds = f"{w.start_timestamp_ms / 1000:.1f}-{w.end_timestamp_ms / 1000:.1f}" if w else "-"
-        table.add_row(f"{p.track_id_1}-{p.track_id_2}", f"{p.p_interacting:.2f}", frames, seconds, p.pattern or "-")
+        pair = f"{escaped(p.track_id_1)}-{escaped(p.track_id_2)}"  # ids come from the file
+        table.add_row(pair, f"{p.p_interacting:.2f}", frames, seconds, p.pattern or "-")
     _console(False).print(table)
 
 

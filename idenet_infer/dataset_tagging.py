@@ -68,6 +68,7 @@ class DatasetReport:
     failed: tuple[Failure, ...]
     rows: int  # rows of the merged table
     notes: tuple[str, ...] = ()  # adjustments made (workers capped), for the caller to show
+    warnings: tuple[tuple[Recording, str], ...] = ()  # the readers' warnings, per recording tagged or skipped
 
     @property
     def ok(self) -> bool:
@@ -166,7 +167,9 @@ def tag_dataset(
             if progress is not None:
                 progress(ProgressUpdate(len(recordings), finished, pairs, rec, status))
 
+        warned: list[tuple[Recording, str]] = []
         for rec in skipped:
+            warned += [(rec, w) for w in store.warnings(rec.key)]
             report(rec, "skipped", cached[rec.key])
         identity = {}
         for rec in todo:
@@ -180,14 +183,17 @@ def tag_dataset(
                 failed.append(Failure(rec, outcome))
                 report(rec, "failed", 0)
             else:
-                store.write(rec.key, rec.path, outcome, identity[rec.key])
+                store.write(rec.key, rec.path, outcome.rows, identity[rec.key], outcome.warnings)
+                warned += [(rec, w) for w in outcome.warnings]
                 done.append(rec)
-                report(rec, "done", len(outcome))
+                report(rec, "done", len(outcome.rows))
 
         tagged = {r.key for r in (*done, *skipped)}
         ok = [r for r in recordings if r.key in tagged]
         rows = _merge(store, ok, out)
-    return DatasetReport(out, parts, tuple(done), tuple(skipped), tuple(failed), rows, tuple(notes))
+    order = {r.key: i for i, r in enumerate(recordings)}  # the recordings' order, whatever finished first
+    warned.sort(key=lambda item: order[item[0].key])
+    return DatasetReport(out, parts, tuple(done), tuple(skipped), tuple(failed), rows, tuple(notes), tuple(warned))
 
 
 def _run(

@@ -26,6 +26,14 @@ class IdenetError(ValueError):
     """A user-caused problem; the message names the file (or option) and the reason. Exit code 1."""
 
 
+def printable(text: object) -> str:
+    """``text`` with its control characters (escape sequences, carriage returns, bells) written out as
+    ``\\x1b``-style escapes, line breaks and tabs kept: for whole messages that quote a file's contents
+    (an error naming a track id), so that they cannot drive the terminal. Readable text, non-ASCII
+    included, is unchanged."""
+    return "".join(c if c.isprintable() or c in "\n\t" else repr(c)[1:-1] for c in str(text))
+
+
 def escaped(text: object, limit: int = 200) -> str:
     """``text`` safe to print: control characters and non-ASCII escaped, at most ``limit`` characters.
 

@@ -61,7 +61,9 @@ def _normal(value: object) -> str:
 def usable_pairs(
     tracks: Tracks, wanted: Iterable[tuple[object, object]], min_frames: int, min_overlap_s: float
 ) -> tuple[Pairs, list[tuple[object, object, str]]]:
-    """The requested pairs that can be tagged, and ``(id1, id2, reason)`` for each that cannot.
+    """The requested pairs that can be tagged, and ``(id1, id2, reason)`` for each that cannot (an
+    unknown track, a track paired with itself, too few common frames, or a pair named before in either
+    order: one row per pair).
 
     Raises :class:`~idenet_infer.errors.IdenetError` with the reason of the first pair when no pair can be
     tagged.
@@ -72,6 +74,7 @@ def usable_pairs(
     good: list[tuple[object, object]] = []
     bad: list[tuple[object, object, str]] = []
     errors: list[IdenetError] = []
+    named: set[tuple[int, int]] = set()  # a pair is tagged once, whichever order it is named in
     for a, b in wanted:
         ids = [by_text.get(_normal(v), v) for v in (a, b)]
         unknown = [v for v, i in zip((a, b), ids, strict=True) if i not in position]
@@ -81,6 +84,12 @@ def usable_pairs(
             errors.append(IdenetError(reason))
             continue
         i, j = position[ids[0]], position[ids[1]]
+        if i == j or (min(i, j), max(i, j)) in named:
+            reason = f"pairs track {a} with itself" if i == j else f"pair {a}-{b} is named before"
+            bad.append((a, b, reason))
+            errors.append(IdenetError(reason))
+            continue
+        named.add((min(i, j), max(i, j)))
         shared = int(min(last[i], last[j]) - max(first[i], first[j]) + 1)
         if shared < min_frames:
             reason = (

@@ -108,7 +108,8 @@ def recording_name(path: str | os.PathLike) -> str:
     ``.../vehicle_tracks_007.csv.gz`` -> ``vehicle_tracks_007``."""
     name = Path(path).name
     for suffix in (".gz", ".csv", AV2_SUFFIX):
-        name = name.removesuffix(suffix)
+        if name.lower().endswith(suffix):  # any case: a .CSV from another tool is the same file type
+            name = name[: -len(suffix)]
     return name
 
 

@@ -1,16 +1,17 @@
 """The parts folder of a dataset run: one validated part per recording, a manifest and a lock.
 
 ``<out>.parts/`` holds, per finished recording, its events table ``<key>.csv`` and the part's entry
-``<key>.json``: the input it was tagged from (resolved path, size, modification time in ns) and the
-part's row count and SHA-256. :meth:`PartStore.valid_rows` trusts a part only when the entry matches the
-input as it is now and the part's bytes as they are now, so a part is never reused for another file, an
-edited file, or after it was truncated or emptied. The entry is written after the part, so a run killed
-between the two leaves a part without an entry, which is tagged again.
+``<key>.json``: the input it was tagged from (resolved path, size, modification time in ns), the part's row
+count and SHA-256, and the reader's warnings about the input (so a resumed run repeats them).
+:meth:`PartStore.valid_rows` trusts a part only when the entry matches the input as it is now and the part's
+bytes as they are now, so a part is never reused for another file, an edited file, or after it was truncated
+or emptied. The entry is written after the part, so a run killed between the two leaves a part without an
+entry, which is tagged again.
 
-``manifest.json`` holds what every part shares (model SHA-256, model version, ``min_overlap_s``); a
-different one is refused. ``lock`` is ``flock``-ed for the life of the :class:`PartStore`, so a second
-run into the same folder is refused instead of racing the first; the kernel drops the lock when the
-process dies, however it dies.
+``manifest.json`` holds what every part shares (model SHA-256, model version, ``min_overlap_s``); a different
+one is refused. ``lock`` is ``flock``-ed for the life of the :class:`PartStore`, so a second run into the same
+folder is refused instead of racing the first; the kernel drops the lock when the process dies, however it
+dies.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import contextlib
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 from idenet_infer.errors import DatasetError
@@ -135,7 +137,9 @@ class PartStore:
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
             return None  # no entry, unreadable or malformed: tag it again
 
-    def write(self, key: str, source: Path, rows: list[dict], identity: dict | None = None) -> None:
+    def write(
+        self, key: str, source: Path, rows: list[dict], identity: dict | None = None, warnings: Sequence[str] = ()
+    ) -> None:
         """Write the part, then its entry; ``identity`` is the input as it was when tagging began.
 
         The rows of a case file keep their ``case_id`` (the part's first column)."""
@@ -146,9 +150,18 @@ class PartStore:
             "rows": len(rows),
             "size": part.stat().st_size,
             "sha256": _sha256(part),
+            "warnings": list(warnings),
         }
         with atomic_write(self._entry(key), "w") as fh:
             json.dump(entry, fh, indent=1)
+
+    def warnings(self, key: str) -> tuple[str, ...]:
+        """The reader's warnings recorded with the part of ``key`` (none for an entry written without them)."""
+        try:
+            found = json.loads(self._entry(key).read_text(encoding="utf-8")).get("warnings", [])
+        except (OSError, ValueError, AttributeError):
+            return ()
+        return tuple(w for w in found if isinstance(w, str)) if isinstance(found, list) else ()
 
     def has_cases(self, key: str) -> bool:
         """Whether the part of ``key`` holds the rows of a case file (a ``case_id`` column)."""

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from idenet_infer import track_csv
 from idenet_infer.track_csv import read_csv_columns, read_header, read_interaction_csv
 from idenet_infer.tracks import REQUIRED_COLUMNS, TrackFileError, Tracks, TrackWarning, tracks_from_columns
 
@@ -185,6 +186,10 @@ def read_argoverse2(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
     except ImportError:
         raise TrackFileError(f"{path}: reading Parquet needs pyarrow: pip install 'idenet[parquet]'") from None
     wanted = ("track_id", "object_type", "timestep", "position_x", "position_y", "heading", "velocity_x", "velocity_y")
+    if path.stat().st_size > track_csv.MAX_FILE_BYTES:  # the limit of every track file, before reading
+        raise TrackFileError(
+            f"{path}: larger than the {track_csv.MAX_FILE_BYTES // 2**20} MiB a track file may hold (MAX_FILE_BYTES)"
+        )
     try:
         table = pq.read_table(path)
     except Exception as err:  # pyarrow raises its own ArrowInvalid/OSError family for a foreign file
@@ -193,8 +198,12 @@ def read_argoverse2(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
     if missing:
         raise TrackFileError(f"{path}: not an Argoverse 2 scenario: missing column(s) {', '.join(missing)}")
     col = {c: table.column(c).to_numpy(zero_copy_only=False) for c in wanted}
+    for name in ("track_id", "timestep"):
+        nulls = table.column(name).is_null().to_numpy(zero_copy_only=False)
+        if nulls.any():
+            raise TrackFileError(f"{path}: table row {int(np.argmax(nulls))}, column {name}: empty")
+    timestep = _whole_numbers(path, "timestep", col["timestep"])
     kinds = np.array([AV2_TYPES.get(str(t), str(t)) for t in col["object_type"]], dtype=str)
-    timestep = col["timestep"].astype(np.int64)
     columns = {
         "track_id": col["track_id"].astype(str),
         "frame_id": timestep,
@@ -207,6 +216,27 @@ def read_argoverse2(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
         "psi_rad": col["heading"],
     }
     return tracks_from_columns(columns, source=str(path), agent_types=agent_types)
+
+
+def _whole_numbers(path: Path, name: str, values: np.ndarray) -> np.ndarray:
+    """``values`` as int64, refusing (with the table row) a value that is not a whole number: a cast would
+    truncate 1.7 to 1 or turn text into an exception without the file's name."""
+    try:
+        numbers = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        numbers = np.array([_float_or_nan(v) for v in values], dtype=np.float64)
+    bad = ~np.isfinite(numbers) | (numbers != np.round(numbers)) | (np.abs(numbers) > 2**53)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise TrackFileError(f"{path}: table row {i}, column {name}: {str(values[i])!r} is not a whole number")
+    return numbers.astype(np.int64)
+
+
+def _float_or_nan(value: object) -> float:
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return float("nan")
 
 
 __all__ = [

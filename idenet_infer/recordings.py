@@ -8,6 +8,7 @@ onnxruntime.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,10 +17,20 @@ from idenet_infer.errors import DatasetError, IdenetError
 from idenet_infer.layout import AV2_PREFIX, AV2_SUFFIX, TRACK_SUFFIXES, TRACKS, is_dataset_root, recording_name
 from idenet_infer.readers import is_meta_file
 from idenet_infer.tagger import Tagger
-from idenet_infer.tracks import TrackFileError, load_tracks
+from idenet_infer.tracks import TrackFileError, TrackWarning, load_tracks
 
-#: A recording's outcome: its event rows, or the reason it could not be tagged.
-Outcome = list[dict] | str
+
+@dataclass(frozen=True)
+class Tagged:
+    """A recording tagged: its event rows, and what the reader warned about it (gaps, resampling, no
+    vehicles), which a worker cannot print: the caller reports it as the single-file command does."""
+
+    rows: list[dict]
+    warnings: tuple[str, ...] = ()
+
+
+#: A recording's outcome: tagged, or the reason it could not be tagged.
+Outcome = Tagged | str
 
 
 @dataclass(frozen=True)
@@ -32,7 +43,10 @@ class Recording:
 
     @property
     def key(self) -> str:
-        return f"{self.scenario.replace('/', '__')}__{self.name}"
+        """``scenario__name`` with each ``/`` of a nested scenario as ``__``; a name that already holds
+        ``__`` (or ``%``) is percent-escaped first, so that ``a/b`` and ``a__b`` never share a part."""
+        escape = lambda text: text.replace("%", "%25").replace("__", "%5F%5F")  # noqa: E731
+        return "__".join([*map(escape, self.scenario.split("/")), escape(self.name)])
 
 
 @dataclass(frozen=True)
@@ -104,17 +118,21 @@ def discover_recordings(
 def _is_track_file_name(name: str) -> bool:
     if name.startswith("pedestrian_tracks") or is_meta_file(Path(name)):
         return False
-    return name.endswith(TRACK_SUFFIXES) or (name.startswith(AV2_PREFIX) and name.endswith(AV2_SUFFIX))
+    lower = name.lower()  # a .CSV is a .csv: single-file mode reads it, so a folder must not skip it
+    return lower.endswith(TRACK_SUFFIXES) or (name.startswith(AV2_PREFIX) and lower.endswith(AV2_SUFFIX))
 
 
 def tag_recording(tagger: Tagger, path: Path, min_overlap_s: float, agent_types: Iterable[str] = ()) -> Outcome:
     """Tag one file; a bad file gives its reason instead of raising, so one file never stops a dataset.
 
-    The rows of an INTERACTION case file carry their ``case_id``.
+    The rows of an INTERACTION case file carry their ``case_id``; the reader's warnings come back in the
+    :class:`Tagged` outcome instead of going to stderr.
     """
     try:
-        tracks = load_tracks(path, agent_types=agent_types)
-        return tagger.tag(tracks, min_overlap_s=min_overlap_s).to_rows()
+        with warnings.catch_warnings():  # returned, not printed (a worker's stderr is no place for them)
+            warnings.simplefilter("ignore", TrackWarning)
+            results = tagger.tag(load_tracks(path, agent_types=agent_types), min_overlap_s=min_overlap_s)
+        return Tagged(results.to_rows(), tuple(results.warnings))
     except (TrackFileError, IdenetError) as err:
         return str(err)
     except Exception as err:  # any other failure of one file is reported with the rest of the dataset

@@ -47,7 +47,7 @@ def _read_bytes(path: Path) -> bytes:
     if path.stat().st_size > limit:
         raise TrackFileError(too_big)
     try:
-        if path.name.endswith(".gz"):
+        if path.name.lower().endswith(".gz"):
             with gzip.open(path, "rb") as gz:
                 data = gz.read(limit + 1)  # bounded whatever the file claims
         else:
@@ -62,7 +62,7 @@ def _read_bytes(path: Path) -> bytes:
 def read_header(path: Path) -> list[str]:
     """The header cells of a CSV track file (for choosing its reader)."""
     try:
-        opener = gzip.open if path.name.endswith(".gz") else open
+        opener = gzip.open if path.name.lower().endswith(".gz") else open
         with opener(path, "rb") as fh:
             line = fh.readline(65536)
     except _UNREADABLE as err:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -205,6 +205,20 @@ def load_tracks(path: str | os.PathLike, *, agent_types: Iterable[str] = ()) -> 
 # ---- columns to validated Tracks -----------------------------------------------------------------------
 
 
+def _same_length(get: Callable[[str], np.ndarray], source: str, n: int) -> Callable[[str], np.ndarray]:
+    """``get`` refusing a column that is not one value per row of ``track_id``: a short column would
+    index out of range deep inside the checks, a long one would be cut without a word."""
+
+    def column(name: str) -> np.ndarray:
+        values = get(name)
+        if values.ndim != 1 or len(values) != n:
+            found = f"{len(values)} values" if values.ndim == 1 else f"shape {values.shape}"
+            raise TrackFileError(f"{source}: column {name} has {found}, track_id has {n}")
+        return values
+
+    return column
+
+
 def _numeric(source: str, name: str, values: np.ndarray, dtype: type) -> np.ndarray:
     try:
         out = np.asarray(values).astype(np.float64)
@@ -285,9 +299,12 @@ def tracks_from_columns(
     if missing:
         raise TrackFileError(f"{source}: missing column(s) {', '.join(missing)}")
     raw_ids = get("track_id")
+    if raw_ids.ndim != 1:
+        raise TrackFileError(f"{source}: column track_id has shape {raw_ids.shape}, not one value per row")
     n = len(raw_ids)
     if n == 0:
         raise TrackFileError(f"{source}: no rows")
+    get = _same_length(get, source, n)
     if raw_ids.dtype.kind == "f" and np.isfinite(raw_ids).all() and (raw_ids == np.round(raw_ids)).all():
         id_text = raw_ids.astype(np.int64).astype(str)
     else:

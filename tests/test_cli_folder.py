@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from idenet_cli.tag import app
 from typer.testing import CliRunner
@@ -135,3 +136,47 @@ def test_real_process_with_two_workers_writes_the_same_table(folder: Path, alone
     assert proc.returncode == 0, proc.stderr
     assert sorted(read_csv(out), key=key) == sorted(alone, key=key)
     assert proc.stdout == "" and "Traceback" not in proc.stderr
+
+
+def with_gap(scene: dict) -> dict:
+    """``scene`` with frames 20-24 of its first track removed: the reader warns and splits that track."""
+    first = scene["track_id"] == scene["track_id"][0]
+    frames = scene["frame_id"] - scene["frame_id"][first].min()
+    keep = ~(first & (frames >= 20) & (frames < 25))
+    return {k: np.asarray(v)[keep] for k, v in scene.items()}
+
+
+def test_folder_mode_prints_the_readers_warnings_as_warning_lines_also_when_resuming(tmp_path: Path) -> None:
+    root = tmp_path / "data"
+    (root / "S").mkdir(parents=True)
+    scenes.write_csv(with_gap(scenes.crossing(1.0)), root / "S" / "vehicle_tracks_000.csv")
+    out = tmp_path / "events.csv"
+    for run in ("first", "resumed"):
+        result = invoke(root, "--out", out)
+        assert result.exit_code == 0, (run, result.output)
+        warning = [line for line in result.stderr.splitlines() if "gaps" in line]
+        assert warning == [
+            f"warning: {root / 'S' / 'vehicle_tracks_000.csv'}: 1 gaps in the tracks' frames; each gap "
+            "starts a new track (<id>#k)"
+        ], (run, result.stderr)
+        assert "TrackWarning" not in result.stderr and "readers.py" not in result.stderr
+
+
+def test_upper_case_suffixes_are_track_files_in_a_folder_as_alone(folder: Path, tmp_path: Path) -> None:
+    root = tmp_path / "upper"
+    root.mkdir()
+    shutil.copy(folder / "SCN_A" / "vehicle_tracks_000.csv", root / "vehicle_tracks_000.CSV")
+    result = invoke(root, "--out", tmp_path / "events.csv")
+    assert result.exit_code == 0, result.output
+    rows = read_csv(tmp_path / "events.csv")
+    assert {r["recording"] for r in rows} == {"vehicle_tracks_000"} and len(rows) == 1
+
+
+def test_a_nested_folder_and_a_folder_named_with_its_separator_are_two_recordings(folder: Path, tmp_path: Path) -> None:
+    root = tmp_path / "nested"
+    for sub in ("a/b", "a__b"):
+        (root / sub).mkdir(parents=True)
+        shutil.copy(folder / "SCN_A" / "vehicle_tracks_000.csv", root / sub / "vehicle_tracks_000.csv")
+    result = invoke(root, "--out", tmp_path / "events.csv")
+    assert result.exit_code == 0, result.output
+    assert sorted(r["scenario"] for r in read_csv(tmp_path / "events.csv")) == ["a/b", "a__b"]

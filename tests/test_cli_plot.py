@@ -119,6 +119,16 @@ def test_bad_plot_options_fail_before_tagging(args: list[str], fragment: str, re
     assert not (tmp_path / "plots").exists()
 
 
+def test_an_unreadable_map_is_refused_before_tagging_and_writes_no_events(recording: Path, tmp_path: Path) -> None:
+    pytest.importorskip("lanelet2")
+    bad = tmp_path / "bad.osm"
+    bad.write_text("<osm>x")
+    out = tmp_path / "events.csv"
+    result = invoke(recording, "--out", out, "--plot", tmp_path / "plots", "--map", bad)
+    assert_one_line_error(result, f"{bad}: not a readable Lanelet2 map")
+    assert "tagged" not in result.stderr and not out.exists() and not (tmp_path / "plots").exists()
+
+
 def test_plot_without_the_viz_extra_says_what_to_install(
     recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import idenet_cli.tag
 import idenet_cli.tag_output
+import numpy as np
 import pytest
 from idenet_cli.tag import app
 from idenet_cli.tag_options import parse_pairs
@@ -273,6 +274,47 @@ def test_write_failure_midway_leaves_existing_outputs_untouched_and_no_temp_file
 def test_parse_pairs_accepts_spaces_and_string_ids() -> None:
     assert parse_pairs("12-15, 3-9") == [("12", "15"), ("3", "9")]
     assert parse_pairs("P1-7") == [("P1", "7")]
+
+
+def test_parse_pairs_splits_ids_holding_a_dash_where_both_sides_are_the_recordings_ids() -> None:
+    assert parse_pairs("-1--2", ids={"-1", "-2"}) == [("-1", "-2")]
+    assert parse_pairs("A-1-B-2", ids={"A-1", "B-2"}) == [("A-1", "B-2")]
+    assert parse_pairs("A-1-B-2") == [("A", "1-B-2")]  # before the ids are known: the first split
+
+
+def test_negative_ids_listed_by_list_pairs_can_be_named_with_pairs(tmp_path: Path) -> None:
+    scene = dict(scenes.crossing(1.0))
+    scene["track_id"] = np.where(scene["track_id"] == "1", "-1", "-2")
+    rec = scenes.write_csv(scene, tmp_path / "neg.csv")
+    listed = invoke(rec, "--list", "pairs")
+    assert listed.exit_code == 0 and listed.stdout.splitlines()[1].startswith("-1,-2,")
+    out = tmp_path / "events.csv"
+    result = invoke(rec, "--pairs=-1--2", "--out", out)
+    assert result.exit_code == 0, result.output
+    assert [(r["track_id_1"], r["track_id_2"]) for r in read_csv(out)] == [("-1", "-2")]
+
+
+def test_a_pair_named_twice_gives_one_row_and_says_so(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "events.csv"
+    result = invoke(recording, "--pairs", "01-02,01-02,02-01", "--out", out)
+    assert result.exit_code == 0, result.output
+    assert [(r["track_id_1"], r["track_id_2"]) for r in read_csv(out)] == [("01", "02")]
+    assert "skipped pair 01-02: pair 01-02 is named before" in result.stderr
+    assert "skipped pair 02-01: pair 02-01 is named before" in result.stderr
+
+
+def test_ids_with_terminal_escapes_reach_neither_the_summary_nor_an_error_raw(tmp_path: Path) -> None:
+    scene = dict(scenes.crossing(1.0))
+    evil = "\x1b]0;pwned\x07X"
+    scene["track_id"] = np.where(scene["track_id"] == "1", evil, "2")
+    rec = scenes.write_csv(scene, tmp_path / "evil.csv")
+    result = invoke(rec)
+    assert result.exit_code == 0, result.output
+    assert "\x1b" not in result.stdout + result.stderr and "\\x1b]0;pwned\\x07X" in result.stdout
+    scene["frame_id"] = np.where(np.arange(len(scene["x"])) == 1, scene["frame_id"][0], scene["frame_id"])
+    bad = invoke(scenes.write_csv(scene, tmp_path / "evil_dup.csv"))
+    assert_one_line_error(bad, "duplicate (track_id, frame_id)")
+    assert "\x1b" not in bad.stderr and "\\x1b" in bad.stderr
 
 
 def run_command(*args: object) -> subprocess.CompletedProcess:

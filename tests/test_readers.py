@@ -3,6 +3,7 @@ model's 100 ms frames with results in the input's own frame ids and timestamps."
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import pytest
 
 from idenet_infer import Tagger, load_tracks, tracks_from_columns
 from idenet_infer.readers import Cases
+from idenet_infer.tracks import TrackFileError
 from tests import scenes
 
 AV2 = Path(__file__).resolve().parents[1].parent / "shared" / "argoverse2"
@@ -286,3 +288,53 @@ def test_float_ids_of_a_dataframe_come_back_as_integers_and_text_ids_name_them()
     scene["track_id"] = scene["track_id"].astype(float)  # what pandas makes of an int column with gaps
     tracks = tracks_from_columns(scene)
     assert tracks.ids == (1, 2) and type(tracks.ids[0]) is int
+
+
+def write_av2(folder: Path, **change) -> Path:
+    """The crossing scene as an Argoverse 2 scenario file, with ``change`` replacing whole columns."""
+    pa = pytest.importorskip("pyarrow")
+    pq = pytest.importorskip("pyarrow.parquet")
+    scene = scenes.crossing(1.0)
+    columns = {
+        "track_id": scene["track_id"].astype(str).tolist(),
+        "object_type": ["vehicle"] * len(scene["x"]),
+        "timestep": (scene["frame_id"] - scene["frame_id"].min()).tolist(),
+        "position_x": scene["x"].tolist(),
+        "position_y": scene["y"].tolist(),
+        "heading": scene["psi_rad"].tolist(),
+        "velocity_x": scene["vx"].tolist(),
+        "velocity_y": scene["vy"].tolist(),
+    }
+    columns.update(change)
+    path = folder / "scenario_test.parquet"
+    pq.write_table(pa.table(columns), path)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("column", "bad", "message"),
+    [
+        ("timestep", None, "table row 0, column timestep: empty"),
+        ("timestep", "x", "table row 0, column timestep: 'x' is not a whole number"),
+        ("timestep", 0.7, "table row 0, column timestep: '0.7' is not a whole number"),
+        ("track_id", None, "table row 0, column track_id: empty"),
+    ],
+)
+def test_an_argoverse2_file_with_a_bad_timestep_or_track_id_names_it(tmp_path, column, bad, message):
+    good = load_tracks(write_av2(tmp_path))
+    assert len(good.ids) == 2 and good.frame_interval_ms == 100
+    scene = scenes.crossing(1.0)
+    values = scene["track_id"].tolist() if column == "track_id" else (scene["frame_id"] - 1).tolist()
+    values = [str(v) for v in values] if isinstance(bad, str) else values
+    values[0] = bad
+    with pytest.raises(TrackFileError, match=re.escape(message)):
+        load_tracks(write_av2(tmp_path, **{column: values}))
+
+
+def test_an_argoverse2_file_over_the_size_limit_is_refused_before_reading(tmp_path, monkeypatch):
+    import idenet_infer.track_csv as track_csv
+
+    path = write_av2(tmp_path)
+    monkeypatch.setattr(track_csv, "MAX_FILE_BYTES", path.stat().st_size - 1)
+    with pytest.raises(TrackFileError, match=r"larger than the 0 MiB a track file may hold \(MAX_FILE_BYTES\)"):
+        load_tracks(path)

@@ -166,6 +166,37 @@ def test_pairs_can_be_named_by_id_and_unknown_ids_are_refused(tagger: Tagger, mi
         tagger.tag(mixed_recording, [("01", "99")])
 
 
+def test_a_pair_is_tagged_once_however_often_it_is_named_and_never_with_itself(tagger: Tagger, mixed_recording) -> None:
+    results = tagger.tag(mixed_recording, [("01", "02"), ("01", "02"), ("02", "01"), ("01", "01")])
+    assert [(p.track_id_1, p.track_id_2) for p in results] == [("01", "02")]
+    assert [reason for *_, reason in results.skipped] == [
+        "pair 01-02 is named before",
+        "pair 02-01 is named before",
+        "pairs track 01 with itself",
+    ]
+    with pytest.raises(IdenetError, match="pairs track 01 with itself"):
+        tagger.tag(mixed_recording, [("01", "01")])
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "message"),
+    [
+        ("x", lambda x: x[:-1], "column x has 99 values, track_id has 100"),
+        ("x", lambda x: np.r_[x, 1.0, 2.0], "column x has 102 values, track_id has 100"),
+        ("vy", lambda x: 0.0, r"column vy has shape \(\), track_id has 100"),
+        ("vy", lambda x: np.zeros((100, 2)), r"column vy has shape \(100, 2\), track_id has 100"),
+    ],
+)
+def test_a_column_that_is_not_one_value_per_row_is_refused(tagger: Tagger, column, value, message) -> None:
+    columns = dict(scenes.crossing(1.0))
+    keep = np.flatnonzero(np.isin(columns["frame_id"], np.unique(columns["frame_id"])[:50]))
+    columns = {k: np.asarray(v)[keep] for k, v in columns.items()}
+    assert len(columns["x"]) == 100
+    columns[column] = value(columns[column])
+    with pytest.raises(IdenetError, match=message):
+        tagger.tag(columns)
+
+
 def test_a_plain_column_mapping_and_a_dataframe_give_the_same_results(tagger: Tagger) -> None:
     columns = scenes.crossing(1.0)
     as_lists = {k: v.tolist() for k, v in columns.items()}
