@@ -60,7 +60,7 @@ def explain(
         if plot is not None:
             from idenet_viz.explain_plot import plot_explanation
 
-            plot_explanation(explanation, tracks, plot, map_path)
+            plot = plot_explanation(explanation, tracks, plot, map_path)  # the path matplotlib wrote
     except (PairError, TrackFileError, MapError, ValueError, ImportError, OSError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(1) from None

@@ -167,6 +167,7 @@ def _list(tracks: Tracks | Cases, options: TagOptions) -> None:
     from idenet_infer.errors import escaped
     from idenet_infer.inventory import PAIR_COLUMNS, TRACK_COLUMNS, pair_rows, track_rows
     from idenet_infer.readers import Cases
+    from idenet_infer.tables import format_cell  # the tables' cells: true/false, not True/False
 
     parts = list(tracks) if isinstance(tracks, Cases) else [(None, tracks)]
     columns = TRACK_COLUMNS if options.list_what == "tracks" else PAIR_COLUMNS
@@ -177,7 +178,7 @@ def _list(tracks: Tracks | Cases, options: TagOptions) -> None:
         rows = track_rows(part) if options.list_what == "tracks" else pair_rows(part, frames)
         head = [case_id] if prefix else []
         # ids come from the file: escaped, so a crafted one cannot drive the terminal
-        lines += [",".join(escaped(v) for v in head + [r[c] for c in columns]) for r in rows]
+        lines += [",".join(escaped(format_cell(v)) for v in head + [r[c] for c in columns]) for r in rows]
     _say("\n".join(lines), err=False)
 
 
@@ -356,7 +357,7 @@ def tag(
         Path, typer.Argument(help="Track file (vehicle_tracks_NNN.csv or .csv.gz), or a folder of them.")
     ],
     out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Events table: .csv or .json (a folder: .csv or .parquet).")
+        Path | None, typer.Option("--out", "-o", help="Events table: .csv, .json or .parquet (parquet extra).")
     ] = None,
     frames: Annotated[Path | None, typer.Option("--frames", help="Per-frame table, .csv.")] = None,
     model: Annotated[

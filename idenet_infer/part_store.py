@@ -67,6 +67,10 @@ class PartStore:
         self._lock_fd: int | None = None
 
     def __enter__(self) -> PartStore:
+        for path in (self.folder, self.folder / MANIFEST, self.folder / LOCK):
+            if path.exists() and path.is_dir() != (path == self.folder):
+                kind = "a folder" if path == self.folder else "a file"
+                raise PartsError(f"{path}: is not {kind}, which the parts of this output need; move it away")
         self.folder.mkdir(parents=True, exist_ok=True)
         self._lock()
         try:

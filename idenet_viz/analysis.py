@@ -510,7 +510,8 @@ def plot_training_curves(
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
+    """Save ``fig`` to ``path``; returns the file written (matplotlib adds ``.png`` to a name without a suffix)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    return path
+    return path if path.suffix else path.with_name(path.name + ".png")

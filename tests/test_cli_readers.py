@@ -40,7 +40,7 @@ def test_list_pairs_prints_the_pairs_pairs_can_name_without_tagging(crossing):
     assert result.exit_code == 0
     assert result.stdout.splitlines() == ["track_id_1,track_id_2,first_frame,last_frame,n_frames", "1,2,1,136,136"]
     tracks = invoke(crossing, "--list", "tracks")
-    assert tracks.stdout.splitlines()[1] == "1,car,True,1,136,136"
+    assert tracks.stdout.splitlines()[1] == "1,car,true,1,136,136"  # booleans as every table writes them
 
 
 def test_pairs_with_bad_ones_tags_the_good_ones_and_names_each_bad_one(crossing, tmp_path):

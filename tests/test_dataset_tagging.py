@@ -131,6 +131,19 @@ def test_resuming_with_another_model_setting_is_refused(model, dataset, tmp_path
         tag_dataset(root, out, model=model, min_overlap_s=2.0)
 
 
+@pytest.mark.parametrize("taken", ["events.csv.parts", "events.csv.parts/manifest.json"])
+def test_a_parts_path_taken_by_the_wrong_kind_of_entry_is_refused_naming_it(model, dataset, tmp_path, taken):
+    root, _ = dataset
+    blocker = tmp_path / taken
+    if taken.endswith(".parts"):
+        blocker.write_text("not a folder")
+    else:
+        blocker.mkdir(parents=True)
+    with pytest.raises(DatasetError, match=f"{blocker}: is not a (folder|file)"):
+        tag_dataset(root, tmp_path / "events.csv", model=model)
+    assert not (tmp_path / "events.csv").exists()
+
+
 def test_any_folder_of_track_files_is_a_dataset_and_the_output_inside_it_is_not_a_recording(model, tmp_path):
     folder = tmp_path / "my_recordings"
     folder.mkdir()

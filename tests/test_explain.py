@@ -124,6 +124,9 @@ def test_command_plot_writes_a_picture(stop_scene, tmp_path):
     result = runner.invoke(app, ["explain", str(track_file), "--pair", "1-2", "--map", str(osm), "--plot", str(out)])
     assert result.exit_code == 0, result.output
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bare = tmp_path / "pics" / "pair"  # no suffix: matplotlib writes pair.png, and the command says so
+    result = runner.invoke(app, ["explain", str(track_file), "--pair", "1-2", "--map", str(osm), "--plot", str(bare)])
+    assert result.exit_code == 0 and f"wrote {bare}.png" in result.output
 
 
 @pytest.mark.parametrize(
