@@ -94,7 +94,8 @@ def read_interaction_cases(path: Path, *, agent_types: Iterable[str] = ()) -> Ca
             rows = rows_of[bounds[k] : bounds[k + 1]]
             case_id = _whole(values[k])
             sub = {name: column[rows] for name, column in columns.items()}
-            tracks.append(tracks_from_columns(sub, source=f"{path} case {case_id}", agent_types=agent_types))
+            source, lines = f"{path} case {case_id}", rows + 2  # messages name the file's own lines
+            tracks.append(tracks_from_columns(sub, source=source, agent_types=agent_types, row_numbers=lines))
             case_ids.append(case_id)
     for w in caught:
         text = str(w.message)

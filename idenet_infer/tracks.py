@@ -205,6 +205,20 @@ def load_tracks(path: str | os.PathLike, *, agent_types: Iterable[str] = ()) -> 
 # ---- columns to validated Tracks -----------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class _Where:
+    """Where a value sits, for messages: the source's name, and each row's line in it."""
+
+    source: str
+    lines: np.ndarray | None = None  # None: the index + 2 (a CSV file's line, the header being line 1)
+
+    def __str__(self) -> str:
+        return self.source
+
+    def row(self, i: int) -> str:
+        return f"row {int(self.lines[i]) if self.lines is not None else i + 2}"
+
+
 def _same_length(get: Callable[[str], np.ndarray], source: str, n: int) -> Callable[[str], np.ndarray]:
     """``get`` refusing a column that is not one value per row of ``track_id``: a short column would
     index out of range deep inside the checks, a long one would be cut without a word."""
@@ -219,7 +233,7 @@ def _same_length(get: Callable[[str], np.ndarray], source: str, n: int) -> Calla
     return column
 
 
-def _numeric(source: str, name: str, values: np.ndarray, dtype: type) -> np.ndarray:
+def _numeric(source: _Where, name: str, values: np.ndarray, dtype: type) -> np.ndarray:
     try:
         out = np.asarray(values).astype(np.float64)
     except (ValueError, TypeError):
@@ -227,24 +241,24 @@ def _numeric(source: str, name: str, values: np.ndarray, dtype: type) -> np.ndar
             try:
                 float(v)
             except (ValueError, TypeError):
-                raise TrackFileError(f"{source}: row {i + 2}, column {name}: {str(v)!r} is not a number") from None
+                raise TrackFileError(f"{source}: {source.row(i)}, column {name}: {str(v)!r} is not a number") from None
         raise TrackFileError(f"{source}: column {name} is not numeric") from None
     if dtype is np.int64:
         bad = ~np.isfinite(out) | (out != np.round(out)) | (np.abs(out) > 2**53)
         if bad.any():
             i = int(np.argmax(bad))
-            raise TrackFileError(f"{source}: row {i + 2}, column {name}: {str(values[i])!r} is not an integer")
+            raise TrackFileError(f"{source}: {source.row(i)}, column {name}: {str(values[i])!r} is not an integer")
         return out.astype(np.int64)
     return out
 
 
-def _text(source: str, name: str, values: np.ndarray) -> np.ndarray:
+def _text(source: _Where, name: str, values: np.ndarray) -> np.ndarray:
     """A text column as str, refusing a cell over :data:`MAX_CELL_CHARS` before converting the rest."""
     if values.dtype.kind == "O":
         longest = max(map(len, map(str, values)), default=0)
         if longest > MAX_CELL_CHARS:
             i = next(i for i, v in enumerate(values) if len(str(v)) > MAX_CELL_CHARS)
-            raise TrackFileError(f"{source}: row {i + 2}, column {name}: longer than {MAX_CELL_CHARS} characters")
+            raise TrackFileError(f"{source}: {source.row(i)}, column {name}: longer than {MAX_CELL_CHARS} characters")
     elif values.dtype.kind in "US" and values.dtype.itemsize // (4 if values.dtype.kind == "U" else 1) > 4096:
         values = values.astype(object)
         return _text(source, name, values)
@@ -263,7 +277,11 @@ def _typed_ids(raw: np.ndarray, text: np.ndarray) -> tuple[np.ndarray, bool]:
 
 
 def tracks_from_columns(
-    columns: Mapping[str, object] | object, source: str = "<tracks>", *, agent_types: Iterable[str] = ()
+    columns: Mapping[str, object] | object,
+    source: str = "<tracks>",
+    *,
+    agent_types: Iterable[str] = (),
+    row_numbers: np.ndarray | None = None,
 ) -> Tracks:
     """Build validated :class:`Tracks` from a table of INTERACTION column names to arrays.
 
@@ -272,6 +290,8 @@ def tracks_from_columns(
             (:mod:`idenet_infer.columns`; those libraries are not imported here).
         source: the name used in messages.
         agent_types: extra agent types to pair as vehicles.
+        row_numbers: what messages call each row (its line in the file the columns came from); by
+            default the index + 2, the line of a CSV file with a header.
 
     Returns:
         :class:`Tracks`, sorted by track then frame. Rows of different tracks may interleave (tracks keep
@@ -305,26 +325,27 @@ def tracks_from_columns(
     if n == 0:
         raise TrackFileError(f"{source}: no rows")
     get = _same_length(get, source, n)
+    where = _Where(source, None if row_numbers is None else np.asarray(row_numbers, dtype=np.int64))
     if raw_ids.dtype.kind == "f" and np.isfinite(raw_ids).all() and (raw_ids == np.round(raw_ids)).all():
         id_text = raw_ids.astype(np.int64).astype(str)
     else:
-        id_text = _text(source, "track_id", raw_ids)
+        id_text = _text(where, "track_id", raw_ids)
     track_id, int_ids = _typed_ids(raw_ids, id_text)
-    frame_id = _numeric(source, "frame_id", get("frame_id"), np.int64)
-    timestamp = _numeric(source, "timestamp_ms", get("timestamp_ms"), np.int64)
+    frame_id = _numeric(where, "frame_id", get("frame_id"), np.int64)
+    timestamp = _numeric(where, "timestamp_ms", get("timestamp_ms"), np.int64)
     floats = {}
     for name in FLOAT_COLUMNS:
-        floats[name] = _numeric(source, name, get(name), np.float64) if name in present else np.full(n, np.nan)
+        floats[name] = _numeric(where, name, get(name), np.float64) if name in present else np.full(n, np.nan)
     for name in FINITE_COLUMNS:
         bad = ~np.isfinite(floats[name])
         if bad.any():
             i = int(np.argmax(bad))
-            raise TrackFileError(f"{source}: row {i + 2}, column {name}: {floats[name][i]} is not finite")
+            raise TrackFileError(f"{where}: {where.row(i)}, column {name}: {floats[name][i]} is not finite")
     if "agent_type" in present:
-        agent_type = _text(source, "agent_type", get("agent_type"))
+        agent_type = _text(where, "agent_type", get("agent_type"))
     else:  # the pedestrian files carry no psi/length/width; ids like "P1" mark them
         agent_type = np.where(np.char.startswith(track_id, "P"), "pedestrian/bicycle", "car")
-    _check_values(source, floats, track_id)
+    _check_values(where, floats, track_id)
 
     # Keep the file's track order (first appearance) and check frames within each track.
     _, first_row, inverse = np.unique(track_id, return_index=True, return_inverse=True)
@@ -335,11 +356,11 @@ def tracks_from_columns(
     frames_sorted = frame_id[order]
     same_track = rank_sorted[1:] == rank_sorted[:-1]
     step = np.diff(frames_sorted)
-    _check_frame_order(source, order, same_track, step, track_id, frame_id)
+    _check_frame_order(where, order, same_track, step, track_id, frame_id)
     stride = _stride(step[same_track])
     if stride > 1 and ((frame_id - frame_id.min()) % stride).any():
         stride = 1  # tracks sampled at different phases: not one coarser recording
-    interval = _check_timestamps(source, order, same_track, step, track_id, frame_id, timestamp)
+    interval = _check_timestamps(where, order, same_track, step, track_id, frame_id, timestamp)
     origin = 0
     if stride > 1:  # sampled every stride-th frame: number the samples, remember the input's ids
         origin = int(frames_sorted.min())
@@ -379,7 +400,7 @@ def tracks_from_columns(
     )
     if agent_types:
         tracks = tracks.with_vehicle_types(agent_types)
-    _plausibility(tracks, found, order)
+    _plausibility(tracks, found, order, where)
     return replace(tracks, warnings=tuple(found))
 
 
@@ -387,12 +408,14 @@ def _check_frame_order(source, order, same_track, step, track_id, frame_id) -> N
     dup = same_track & (step == 0)
     if dup.any():
         i = order[1:][np.argmax(dup)]
-        raise TrackFileError(f"{source}: row {i + 2}: duplicate (track_id, frame_id) = ({track_id[i]}, {frame_id[i]})")
+        raise TrackFileError(
+            f"{source}: {source.row(i)}: duplicate (track_id, frame_id) = ({track_id[i]}, {frame_id[i]})"
+        )
     back = same_track & (step < 0)
     if back.any():
         i = order[1:][np.argmax(back)]
         raise TrackFileError(
-            f"{source}: row {i + 2}: frame_id {frame_id[i]} of track {track_id[i]} is not after the "
+            f"{source}: {source.row(i)}: frame_id {frame_id[i]} of track {track_id[i]} is not after the "
             "previous frame of that track (frames must increase inside a track)"
         )
 
@@ -432,11 +455,11 @@ def _check_timestamps(source, order, same_track, step, track_id, frame_id, times
         i = order[k]
         if k > 0 and same_track[k - 1] and abs(offset[k] - offset[k - 1]) > TIMESTAMP_TOLERANCE_MS:
             raise TrackFileError(
-                f"{source}: row {i + 2}, column timestamp_ms: {timestamp[i]} is off the recording's frame "
+                f"{source}: {source.row(i)}, column timestamp_ms: {timestamp[i]} is off the recording's frame "
                 f"interval of {interval:g} ms"
             )
         raise TrackFileError(
-            f"{source}: row {i + 2}, column timestamp_ms: track {track_id[i]} is {int(offset[k] - reference)} ms "
+            f"{source}: {source.row(i)}, column timestamp_ms: track {track_id[i]} is {int(offset[k] - reference)} ms "
             f"off the other tracks (frame {frame_id[i]} at {timestamp[i]} ms, the recording puts it at "
             f"{round(reference + frame_id[i] * interval)} ms)"
         )
@@ -463,14 +486,14 @@ def _piece_ids(track_id: np.ndarray, order: np.ndarray, starts: np.ndarray, int_
     return ids
 
 
-def _check_values(source: str, floats: dict[str, np.ndarray], track_id: np.ndarray) -> None:
+def _check_values(source: _Where, floats: dict[str, np.ndarray], track_id: np.ndarray) -> None:
     """Errors for values no recording can hold: coordinates off the Earth, negative sizes."""
     for name in ("x", "y"):
         bad = np.abs(floats[name]) > MAX_COORDINATE_M
         if bad.any():
             i = int(np.argmax(bad))
             raise TrackFileError(
-                f"{source}: row {i + 2}, column {name} (track {track_id[i]}): {floats[name][i]:g} m is not a "
+                f"{source}: {source.row(i)}, column {name} (track {track_id[i]}): {floats[name][i]:g} m is not a "
                 f"coordinate (|{name}| above {MAX_COORDINATE_M:g} m)"
             )
     for name in ("vx", "vy"):
@@ -478,21 +501,21 @@ def _check_values(source: str, floats: dict[str, np.ndarray], track_id: np.ndarr
         if bad.any():
             i = int(np.argmax(bad))
             raise TrackFileError(
-                f"{source}: row {i + 2}, column {name} (track {track_id[i]}): {floats[name][i]:g} m/s is not a speed"
+                f"{source}: {source.row(i)}, column {name} (track {track_id[i]}): "
+                f"{floats[name][i]:g} m/s is not a speed"
             )
     for name in ("length", "width"):
         bad = floats[name] <= 0
         if bad.any():
             i = int(np.argmax(bad))
             raise TrackFileError(
-                f"{source}: row {i + 2}, column {name} (track {track_id[i]}): {floats[name][i]:g} m is not a size"
+                f"{source}: {source.row(i)}, column {name} (track {track_id[i]}): {floats[name][i]:g} m is not a size"
             )
 
 
-def _plausibility(tracks: Tracks, found: list[str], order: np.ndarray) -> None:
+def _plausibility(tracks: Tracks, found: list[str], order: np.ndarray, source: _Where) -> None:
     """Warnings for input that reads but is probably wrong; each names a track and the input's row."""
-    source = tracks.source
-    row_of = lambda i: f"row {order[i] + 2}, track {tracks.track_id[i]}"  # noqa: E731
+    row_of = lambda i: f"{source.row(int(order[i]))}, track {tracks.track_id[i]}"  # noqa: E731
     speed = np.hypot(tracks.vx, tracks.vy)
     if (speed > MAX_SPEED_MPS).any():
         i = int(np.argmax(speed))

@@ -338,3 +338,15 @@ def test_an_argoverse2_file_over_the_size_limit_is_refused_before_reading(tmp_pa
     monkeypatch.setattr(track_csv, "MAX_FILE_BYTES", path.stat().st_size - 1)
     with pytest.raises(TrackFileError, match=r"larger than the 0 MiB a track file may hold \(MAX_FILE_BYTES\)"):
         load_tracks(path)
+
+
+def test_an_error_in_a_case_file_names_the_files_own_line(tmp_path):
+    path = write_cases(tmp_path / "cases.csv")
+    lines = path.read_text().splitlines()
+    bad = next(k for k, line in enumerate(lines) if line.startswith("2.0,2,10,"))  # case 2, track 2, frame 10
+    cells = lines[bad].split(",")
+    cells[5] = "1e9"  # x
+    lines[bad] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(TrackFileError, match=rf"case 2: row {bad + 1}, column x \(track 2\)"):
+        load_tracks(path)
