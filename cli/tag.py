@@ -16,27 +16,23 @@ never a traceback.
 
 from __future__ import annotations
 
-import functools
-import sys
 import warnings
-from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, TypeVar
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from ._terminal import bar as _bar
+from ._terminal import say as _say
+from ._terminal import summary as _summary
 from .tag_options import TagOptions, build_options, with_reader_options
 
 if TYPE_CHECKING:  # imported where they are used: --help needs none of them (module docstring)
-    from rich.console import Console
-    from rich.progress import Progress
-
     from idenet_infer import Tagger, TagResults
     from idenet_infer.dataset_tagging import DatasetReport
     from idenet_infer.readers import Cases
     from idenet_infer.tracks import Tracks
 
-T = TypeVar("T")
 
 HELP = (
     "Tag whether, when and what vehicle pairs of an INTERACTION recording, or of a whole dataset, interact.\n\n"
@@ -79,64 +75,7 @@ HELP = (
     "  idenet-tag DATA/ --out events.csv --ray auto --workers 64\n"
 )
 
-TOP_EVENTS = 10
 DEFAULT_THREADS = 1  # a second thread buys no time on a whole recording and costs CPU (docs/BENCHMARKS.md)
-
-
-def _say(text: str, *, err: bool = True) -> None:
-    """One message on stderr (or stdout), its control characters escaped (it may quote a file's ids):
-    plain text needs no rich."""
-    from idenet_infer.errors import printable
-
-    typer.echo(printable(text), err=err)
-
-
-@functools.cache
-def _console(stderr: bool) -> Console:
-    """The rich console of stdout or stderr (the progress bar, the summary table); it resolves the stream at
-    print time (test runners swap it)."""
-    from rich.console import Console
-
-    return Console(stderr=stderr, highlight=False, soft_wrap=True)
-
-
-class _NoBar:
-    """:func:`_bar` off a terminal: the calls the command makes of a rich progress bar, nothing drawn and
-    rich not imported (a run writing to a log or a pipe)."""
-
-    def __enter__(self) -> _NoBar:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def add_task(self, *args: object, **fields: object) -> int:
-        return 0
-
-    def update(self, *args: object, **fields: object) -> None:
-        return None
-
-    def track(self, items: Iterable[T], **fields: object) -> Iterable[T]:
-        return items
-
-
-def _bar(verb: str, unit: str) -> Progress | _NoBar:
-    """A progress bar on stderr, only on a terminal: ``verb [=====] done/total unit elapsed``."""
-    if not sys.stderr.isatty():
-        return _NoBar()
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    console = _console(True)
-    return Progress(
-        TextColumn(verb),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn(unit),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not console.is_terminal,
-    )
 
 
 def _tag_recording(tagger: Tagger, path: Path, options: TagOptions) -> TagResults:
@@ -283,32 +222,6 @@ def _tag_folder(options: TagOptions) -> DatasetReport:
         _say(f"failed {failure.recording.scenario}/{failure.recording.name}: {failure.reason}")
     _say(f"wrote {report.out} ({report.rows} rows)")
     return report
-
-
-def _summary(results: TagResults) -> None:
-    """The readable stdout report: counts, then the most confident interacting pairs."""
-    from rich.table import Table
-
-    from idenet_infer.errors import escaped
-
-    interacting = results.interacting
-    _say(
-        f"{results.source}: {len(results)} pairs, {len(interacting)} interacting "
-        f"(model {escaped(results.model_version)})",
-        err=False,
-    )
-    if not interacting:
-        return
-    table = Table(title=f"top {min(TOP_EVENTS, len(interacting))} events by p_interacting")
-    for name in ("pair", "p", "frames", "seconds", "pattern"):
-        table.add_column(name)
-    for p in interacting[:TOP_EVENTS]:
-        w = p.window
-        frames = f"{w.start_frame}-{w.end_frame}" if w else "-"
-        seconds = f"{w.start_timestamp_ms / 1000:.1f}-{w.end_timestamp_ms / 1000:.1f}" if w else "-"
-        pair = f"{escaped(p.track_id_1)}-{escaped(p.track_id_2)}"  # ids come from the file
-        table.add_row(pair, f"{p.p_interacting:.2f}", frames, seconds, p.pattern or "-")
-    _console(False).print(table)
 
 
 def _version(ctx: typer.Context, value: bool) -> None:

@@ -363,7 +363,7 @@ def test_the_dataset_test_file_tags_from_the_command_line(data_root: Path, tmp_p
 def test_the_progress_bar_is_rich_on_a_terminal_and_nothing_elsewhere(monkeypatch: pytest.MonkeyPatch) -> None:
     import io
 
-    from idenet_cli.tag import _bar
+    from idenet_cli._terminal import bar
     from rich.progress import Progress
 
     class Terminal(io.StringIO):
@@ -371,10 +371,10 @@ def test_the_progress_bar_is_rich_on_a_terminal_and_nothing_elsewhere(monkeypatc
             return True
 
     monkeypatch.setattr("sys.stderr", io.StringIO())
-    with _bar("tagging", "pairs") as quiet:
+    with bar("tagging", "pairs") as quiet:
         task = quiet.add_task("tag", total=None)
         quiet.update(task, completed=3, total=5)
         assert list(quiet.track([1, 2], description="plot")) == [1, 2]
     assert not isinstance(quiet, Progress)
     monkeypatch.setattr("sys.stderr", Terminal())
-    assert isinstance(_bar("tagging", "pairs"), Progress)
+    assert isinstance(bar("tagging", "pairs"), Progress)
