@@ -7,8 +7,8 @@ hand a folder to :func:`idenet_infer.dataset_tagging.tag_dataset` (:func:`_tag_f
 parallelism, resume and per-recording failures, so the command only adds the progress bar and summary.
 Plotting (:mod:`idenet_viz`, extra ``idenet[viz]``) is imported only when ``--plot`` is given, so the
 command works with the SDK alone. The SDK (numpy, onnxruntime) is imported where it is used, so ``--help``
-costs typer alone (0.12 s CPU; tests/bench/test_bench_help.py), and rich only for what needs it: the progress
-bar on a terminal and the summary table; messages are plain lines.
+costs typer alone (0.12 s CPU; tests/bench/test_bench_help.py); what the command shows (message lines, the
+progress bar on a terminal, the summary table, rich only for the last two) is :mod:`idenet_cli._terminal`.
 
 User mistakes end in one ``error: ...`` line on stderr and exit status 1 (2 for malformed options);
 never a traceback.
