@@ -84,6 +84,7 @@ def bar(verb: str, unit: str) -> Progress | NoBar:
 def summary(results: TagResults) -> None:
     """The readable stdout report: counts, then the most confident interacting pairs."""
     from rich.table import Table
+    from rich.text import Text
 
     from idenet_infer.errors import escaped
 
@@ -102,6 +103,6 @@ def summary(results: TagResults) -> None:
         w = p.window
         frames = f"{w.start_frame}-{w.end_frame}" if w else "-"
         seconds = f"{w.start_timestamp_ms / 1000:.1f}-{w.end_timestamp_ms / 1000:.1f}" if w else "-"
-        pair = f"{escaped(p.track_id_1)}-{escaped(p.track_id_2)}"  # ids come from the file
+        pair = Text(f"{escaped(p.track_id_1)}-{escaped(p.track_id_2)}")  # from the file: no control chars, no markup
         table.add_row(pair, f"{p.p_interacting:.2f}", frames, seconds, p.pattern or "-")
     console(False).print(table)

@@ -16,13 +16,6 @@ def register(app: typer.Typer) -> None:
     app.command("explain")(explain)
 
 
-def _parse_pair(text: str) -> tuple[str, str]:
-    parts = text.split("-")
-    if len(parts) != 2 or not all(p.strip() for p in parts):
-        raise ValueError(f"--pair {text!r}: give two track ids as A-B, e.g. --pair 12-15")
-    return parts[0].strip(), parts[1].strip()
-
-
 def explain(
     recording: Annotated[Path, typer.Argument(help="A track file (vehicle_tracks_NNN.csv[.gz]).")],
     pair: Annotated[str, typer.Option("--pair", help="The two track ids, A-B.")],
@@ -47,13 +40,18 @@ def explain(
     from idenet_train.explain import PairError, explain_pair
     from idenet_train.maps import MapError, load_map
 
+    from ._exit import fail
+    from ._options import parse_pairs
+
     try:
-        ids = _parse_pair(pair)
+        if len(parse_pairs(pair, option="--pair")) != 1:
+            raise ValueError(f"--pair {pair!r}: give one pair of track ids as A-B, e.g. --pair 12-15")
         if plot is not None:
             from idenet_viz.style import require_matplotlib
 
             require_matplotlib()  # before the slow part
         tracks = load_tracks(recording)
+        ids = parse_pairs(pair, {str(i) for i in tracks.ids}, option="--pair")[0]  # an id may hold a "-"
         map_path = map_file if map_file is not None else map_for(recording)
         zones = load_map(map_path).stop_zones if map_path is not None else ()
         explanation = explain_pair(tracks, ids, zones)
@@ -62,8 +60,7 @@ def explain(
 
             plot = plot_explanation(explanation, tracks, plot, map_path)  # the path matplotlib wrote
     except (PairError, TrackFileError, MapError, ValueError, ImportError, OSError) as err:
-        typer.echo(f"error: {err}", err=True)
-        raise typer.Exit(1) from None
+        fail(str(err))
     if map_path is None:
         typer.echo("map: none found (pass --map): only the TTC rule can speak")
     else:

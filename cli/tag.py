@@ -94,10 +94,12 @@ def _tag_recording(tagger: Tagger, path: Path, options: TagOptions) -> TagResult
             return None
         if options.plot is not None and isinstance(tracks, Cases):
             raise ValueError(f"{path}: --plot draws one recording; a case file holds {len(tracks.tracks)} cases")
-        if options.plot is not None and options.map_path is not None:  # a bad map: refused before any tagging
+        if options.plot is not None:  # a bad map (given or found beside the tracks): refused before tagging
+            from idenet_infer.layout import map_for
             from idenet_viz.map_layer import load_scenario_map
 
-            load_scenario_map(options.map_path)  # cached: the pictures read it again for free
+            if (map_path := options.map_path or map_for(tracks.source)) is not None:
+                load_scenario_map(map_path)  # cached: the pictures read it again for free
         return _tag_loaded(tagger, tracks, options)
 
 
@@ -125,13 +127,13 @@ def _tag_loaded(tagger: Tagger, tracks: Tracks | Cases, options: TagOptions) -> 
     from idenet_infer.errors import escaped
     from idenet_infer.readers import Cases
 
-    from .tag_options import parse_pairs
+    from ._options import parse_pairs
     from .tag_output import write_tables
 
-    wanted = options.pairs
-    if options.pairs_text is not None:  # split each item where it names two of the recording's ids
+    wanted = None
+    if options.pairs is not None:  # split each item where it names two of the recording's ids
         parts = [part for _, part in tracks] if isinstance(tracks, Cases) else [tracks]
-        wanted = parse_pairs(options.pairs_text, {str(i) for part in parts for i in part.ids})
+        wanted = parse_pairs(options.pairs, {str(i) for part in parts for i in part.ids})
     with _bar("tagging", "pairs") as bar:
         task = bar.add_task("tag", total=None)
         results = tagger.tag(

@@ -7,9 +7,10 @@ into the line and exit 1.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
+
+from ._options import parse_pairs
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -21,8 +22,7 @@ class TagOptions:
     frames: Path | None
     model: Path | None
     threads: int
-    pairs: list[tuple[str, str]] | None
-    pairs_text: str | None = None  # as given: split again once the ids are known (an id may hold a "-")
+    pairs: str | None  # as given (ID1-ID2,...): split once the recording's ids are known (an id may hold a "-")
     min_overlap_s: float
     plot: Path | None
     map_path: Path | None
@@ -31,29 +31,6 @@ class TagOptions:
     ray: str | None
     agent_types: tuple[str, ...] = ()
     list_what: str | None = None
-
-
-def parse_pairs(text: str, ids: Iterable[str] = ()) -> list[tuple[str, str]]:
-    """``"12-15,3-9"`` -> ``[("12", "15"), ("3", "9")]``; raises ``ValueError`` naming the bad item.
-
-    An id may hold a ``-`` itself (``-1--2``, ``A-1-B-2``): the item is split at the ``-`` that leaves two
-    of the recording's ``ids`` (given once it is read), else at the first ``-`` that leaves two ids.
-    """
-    known = set(ids)
-    pairs = []
-    for item in (part.strip() for part in text.split(",")):
-        splits = [
-            (item[:k].strip(), item[k + 1 :].strip())
-            for k, c in enumerate(item)
-            if c == "-" and item[:k].strip() and item[k + 1 :].strip()
-        ]
-        if not splits:
-            raise ValueError(f"--pairs: {item!r} is not TRACK_ID-TRACK_ID (e.g. 12-15,3-9)")
-        a, b = next((s for s in splits if s[0] in known and s[1] in known), splits[0])
-        if a == b:
-            raise ValueError(f"--pairs: {item!r} pairs a track with itself")
-        pairs.append((a, b))
-    return pairs
 
 
 def build_options(
@@ -89,7 +66,7 @@ def build_options(
         frames=frames,
         model=model,
         threads=threads,
-        pairs=[] if pairs else None,  # given or not, for the checks; parsed after them (their messages first)
+        pairs=pairs or None,
         min_overlap_s=min_overlap,
         plot=plot,
         map_path=map_path,
@@ -104,7 +81,9 @@ def build_options(
         for path, option in ((out, "--out"), (frames, "--frames")):
             if path is not None:
                 check_not_input(path, option, [recording, model, map_path])
-    return replace(options, pairs=parse_pairs(pairs), pairs_text=pairs) if pairs else options
+    if pairs:
+        parse_pairs(pairs)  # malformed items: refused now, after the checks above (their messages first)
+    return options
 
 
 def with_reader_options(options: TagOptions, agent_types: str | None, list_what: str | None) -> TagOptions:

@@ -113,6 +113,8 @@ def tag_dataset(
     Returns:
         A :class:`DatasetReport`; rerunning with the same ``out`` resumes (module docstring). The table
         has :data:`DATASET_COLUMNS`, or :data:`DATASET_CASE_COLUMNS` when a recording is a case file.
+        The readers' warnings are in ``report.warnings`` (with every executor, ``workers=1`` too), not
+        raised as :class:`~idenet_infer.tracks.TrackWarning`.
 
     Raises:
         DatasetError: before tagging anything: ``workers`` below 1, ``out`` of another suffix, a missing

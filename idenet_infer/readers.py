@@ -62,7 +62,7 @@ class Cases:
 
 def is_meta_file(path: Path) -> bool:
     """levelXdata's per-track and per-recording meta files, which hold no trajectories."""
-    return path.name.endswith(LEVELX_META_SUFFIXES)
+    return path.name.lower().endswith(tuple(s.lower() for s in LEVELX_META_SUFFIXES))
 
 
 def read_recording(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks | Cases:
@@ -115,6 +115,16 @@ def _whole(text: str) -> object:
     return int(number) if number.is_integer() else text
 
 
+def _beside(path: Path, name: str) -> Path:
+    """The file ``name`` in ``path``'s folder, matched in any case (``01_tracksMeta.CSV`` beside
+    ``01_tracks.CSV``); ``name`` itself when none is there (reading it then names the missing file)."""
+    exact = path.with_name(name)
+    if exact.is_file():
+        return exact
+    found = [p for p in path.parent.glob(f"{name.split('_')[0]}_*") if p.name.lower() == name.lower()]
+    return found[0] if len(found) == 1 else exact
+
+
 def _levelx_stem(path: Path) -> str:
     return path.name.split("_")[0]
 
@@ -129,8 +139,8 @@ def _read_meta(path: Path) -> list[dict[str, str]]:
 def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
     """A highD/inD/rounD/exiD ``XX_tracks.csv`` with its ``XX_tracksMeta.csv`` and ``XX_recordingMeta.csv``."""
     stem = _levelx_stem(path)
-    recording_meta = _read_meta(path.with_name(f"{stem}_recordingMeta.csv"))
-    tracks_meta = _read_meta(path.with_name(f"{stem}_tracksMeta.csv"))
+    recording_meta = _read_meta(_beside(path, f"{stem}_recordingMeta.csv"))
+    tracks_meta = _read_meta(_beside(path, f"{stem}_tracksMeta.csv"))
     try:
         frame_rate = float(recording_meta[0]["frameRate"])
     except (IndexError, KeyError, ValueError):
@@ -202,7 +212,7 @@ def read_argoverse2(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
     for name in ("track_id", "timestep"):
         nulls = table.column(name).is_null().to_numpy(zero_copy_only=False)
         if nulls.any():
-            raise TrackFileError(f"{path}: table row {int(np.argmax(nulls))}, column {name}: empty")
+            raise TrackFileError(f"{path}: row {int(np.argmax(nulls))}, column {name}: empty")
     timestep = _whole_numbers(path, "timestep", col["timestep"])
     kinds = np.array([AV2_TYPES.get(str(t), str(t)) for t in col["object_type"]], dtype=str)
     columns = {
@@ -216,7 +226,8 @@ def read_argoverse2(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
         "vy": col["velocity_y"],
         "psi_rad": col["heading"],
     }
-    return tracks_from_columns(columns, source=str(path), agent_types=agent_types)
+    rows = np.arange(len(timestep))  # a table's rows from 0, as pyarrow and pandas count them
+    return tracks_from_columns(columns, source=str(path), agent_types=agent_types, row_numbers=rows)
 
 
 def _whole_numbers(path: Path, name: str, values: np.ndarray) -> np.ndarray:
@@ -229,7 +240,7 @@ def _whole_numbers(path: Path, name: str, values: np.ndarray) -> np.ndarray:
     bad = ~np.isfinite(numbers) | (numbers != np.round(numbers)) | (np.abs(numbers) > 2**53)
     if bad.any():
         i = int(np.argmax(bad))
-        raise TrackFileError(f"{path}: table row {i}, column {name}: {str(values[i])!r} is not a whole number")
+        raise TrackFileError(f"{path}: row {i}, column {name}: {str(values[i])!r} is not a whole number")
     return numbers.astype(np.int64)
 
 

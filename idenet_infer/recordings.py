@@ -43,10 +43,17 @@ class Recording:
 
     @property
     def key(self) -> str:
-        """``scenario__name`` with each ``/`` of a nested scenario as ``__``; a name that already holds
-        ``__`` (or ``%``) is percent-escaped first, so that ``a/b`` and ``a__b`` never share a part."""
-        escape = lambda text: text.replace("%", "%25").replace("__", "%5F%5F")  # noqa: E731
-        return "__".join([*map(escape, self.scenario.split("/")), escape(self.name)])
+        """``scenario__name``, each ``/`` of a nested scenario as ``__``: the dataset's own names unchanged
+        (resume keeps its parts), and one-to-one because :func:`_key_part` leaves no ``__`` inside a part
+        and no ``_`` at its ends (``a/b`` and ``a__b``, ``x_/y`` and ``x/_y`` never share a part)."""
+        return "__".join(map(_key_part, [*self.scenario.split("/"), self.name]))
+
+
+def _key_part(text: str) -> str:
+    text = text.replace("%", "%25").replace("__", "%5F%5F")
+    if text.startswith("_"):
+        text = "%5F" + text[1:]
+    return text[:-1] + "%5F" if text.endswith("_") else text
 
 
 @dataclass(frozen=True)
@@ -129,7 +136,9 @@ def tag_recording(tagger: Tagger, path: Path, min_overlap_s: float, agent_types:
     :class:`Tagged` outcome instead of going to stderr.
     """
     try:
-        with warnings.catch_warnings():  # returned, not printed (a worker's stderr is no place for them)
+        # returned, not printed (a worker's stderr is no place for them); catch_warnings swaps the process's
+        # filters: harmless in the pool's and Ray's workers, brief in a workers=1 run in the caller's process
+        with warnings.catch_warnings():
             warnings.simplefilter("ignore", TrackWarning)
             results = tagger.tag(load_tracks(path, agent_types=agent_types), min_overlap_s=min_overlap_s)
         return Tagged(results.to_rows(), tuple(results.warnings))

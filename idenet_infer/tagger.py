@@ -339,7 +339,8 @@ def tag_pairs(
 
     Returns:
         :class:`TagResults`: one :class:`PairResult` per pair (``.interacting`` the positive ones,
-        ``.to_rows()`` the events table), in pair order.
+        ``.to_rows()`` the events table), in pair order; a named pair that cannot be tagged (unknown id, a
+        track with itself, too short, named before in either order) is in ``.skipped`` with its reason.
 
     Raises:
         TrackFileError: ``tracks`` is a path to a malformed track file.

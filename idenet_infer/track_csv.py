@@ -74,12 +74,12 @@ def read_header(path: Path) -> list[str]:
     return [h.strip() for h in next(csv.reader([text]), [])]
 
 
+TEXT_COLUMNS = frozenset({"track_id", "agent_type", "case_id"})
+
+
 def read_interaction_csv(path: Path) -> dict[str, np.ndarray]:
     """The INTERACTION columns of a CSV track file as arrays (numeric ones float64, text ones str)."""
     return read_csv_columns(path, REQUIRED_COLUMNS, (*OPTIONAL_COLUMNS, "case_id"), TEXT_COLUMNS)
-
-
-TEXT_COLUMNS = frozenset({"track_id", "agent_type", "case_id"})
 
 
 def read_csv_columns(

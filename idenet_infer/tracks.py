@@ -1,11 +1,10 @@
-"""Reading track files into columnar numpy arrays, and checking them.
+"""Track files as validated columnar numpy arrays: the :class:`Tracks` every reader returns, and its checks.
 
-The reader is numpy-only because both the torch-free SDK and training need it. :func:`load_tracks` reads
-the INTERACTION ``vehicle_tracks_NNN.csv`` and ``pedestrian_tracks_NNN.csv`` forms (plain or ``.gz``) here
-and hands any other layout (INTERACTION v1.2 case files, highD/inD/rounD/exiD, Argoverse 2) to
-:mod:`idenet_infer.readers`, chosen by the file's name and header. Columns may come in any order; extra
-columns are ignored. Bad input is a :class:`TrackFileError` naming the file, row and column, so that a user
-mistake never surfaces as a traceback from deep inside the tool.
+Numpy-only because both the torch-free SDK and training need it. :func:`load_tracks` hands a file to
+:mod:`idenet_infer.readers`, which picks the reader by the file's name and header (INTERACTION tracks and case
+files, highD/inD/rounD/exiD, Argoverse 2); every reader ends in :func:`tracks_from_columns` here. Columns may
+come in any order; extra columns are ignored. Bad input is a :class:`TrackFileError` naming the file, row and
+column, so that a user mistake never surfaces as a traceback from deep inside the tool.
 
 Parsing: :mod:`idenet_infer.track_csv` reads a CSV file's columns (bounded in memory, numpy's C parser,
 the bad row named); this module turns columns from any reader into validated :class:`Tracks`. Text cells
@@ -325,11 +324,16 @@ def tracks_from_columns(
     if n == 0:
         raise TrackFileError(f"{source}: no rows")
     get = _same_length(get, source, n)
+    if row_numbers is not None and np.shape(row_numbers) != (n,):
+        raise TrackFileError(f"{source}: {np.size(row_numbers)} row numbers for {n} rows")
     where = _Where(source, None if row_numbers is None else np.asarray(row_numbers, dtype=np.int64))
     if raw_ids.dtype.kind == "f" and np.isfinite(raw_ids).all() and (raw_ids == np.round(raw_ids)).all():
         id_text = raw_ids.astype(np.int64).astype(str)
     else:
         id_text = _text(where, "track_id", raw_ids)
+    empty = np.char.str_len(np.char.strip(id_text.astype(str))) == 0
+    if empty.any():  # an empty id would merge unrelated rows into one track named ''
+        raise TrackFileError(f"{where}: {where.row(int(np.argmax(empty)))}, column track_id: empty")
     track_id, int_ids = _typed_ids(raw_ids, id_text)
     frame_id = _numeric(where, "frame_id", get("frame_id"), np.int64)
     timestamp = _numeric(where, "timestamp_ms", get("timestamp_ms"), np.int64)
@@ -404,7 +408,14 @@ def tracks_from_columns(
     return replace(tracks, warnings=tuple(found))
 
 
-def _check_frame_order(source, order, same_track, step, track_id, frame_id) -> None:
+def _check_frame_order(
+    source: _Where,
+    order: np.ndarray,
+    same_track: np.ndarray,
+    step: np.ndarray,
+    track_id: np.ndarray,
+    frame_id: np.ndarray,
+) -> None:
     dup = same_track & (step == 0)
     if dup.any():
         i = order[1:][np.argmax(dup)]
@@ -429,7 +440,15 @@ def _stride(steps: np.ndarray) -> int:
     return common if common > 1 and not (steps % common).any() else 1
 
 
-def _check_timestamps(source, order, same_track, step, track_id, frame_id, timestamp) -> float:
+def _check_timestamps(
+    source: _Where,
+    order: np.ndarray,
+    same_track: np.ndarray,
+    step: np.ndarray,
+    track_id: np.ndarray,
+    frame_id: np.ndarray,
+    timestamp: np.ndarray,
+) -> float:
     """The frame interval (ms, whole where the clock is: 33.33... at 30 Hz, whose timestamps are rounded to
     the ms); refuses timestamps more than 1 ms off it, within a track or between tracks."""
     ts_sorted = timestamp[order]

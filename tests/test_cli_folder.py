@@ -172,6 +172,16 @@ def test_upper_case_suffixes_are_track_files_in_a_folder_as_alone(folder: Path, 
     assert {r["recording"] for r in rows} == {"vehicle_tracks_000"} and len(rows) == 1
 
 
+def test_part_keys_are_one_to_one_and_keep_the_datasets_own_names() -> None:
+    from idenet_infer.recordings import Recording
+
+    key = lambda scenario, name: Recording(scenario, name, Path(".")).key  # noqa: E731
+    assert key("DR_USA_Roundabout_FT", "vehicle_tracks_000") == "DR_USA_Roundabout_FT__vehicle_tracks_000"
+    assert key("S/T", "vehicle_tracks_000") == "S__T__vehicle_tracks_000"  # as parts written before
+    clashing = [("a/b", "v"), ("a__b", "v"), ("x_", "y"), ("x", "_y"), ("S/a_", "n"), ("S/a", "_n"), ("p%5F", "q")]
+    assert len({key(*k) for k in clashing}) == len(clashing)
+
+
 def test_a_nested_folder_and_a_folder_named_with_its_separator_are_two_recordings(folder: Path, tmp_path: Path) -> None:
     root = tmp_path / "nested"
     for sub in ("a/b", "a__b"):
@@ -180,3 +190,17 @@ def test_a_nested_folder_and_a_folder_named_with_its_separator_are_two_recording
     result = invoke(root, "--out", tmp_path / "events.csv")
     assert result.exit_code == 0, result.output
     assert sorted(r["scenario"] for r in read_csv(tmp_path / "events.csv")) == ["a/b", "a__b"]
+
+
+def test_upper_case_levelx_files_are_one_recording_read_with_their_meta_files(tmp_path: Path) -> None:
+    from tests.test_readers import write_ind
+
+    (tmp_path / "made").mkdir()
+    source = write_ind(scenes.crossing(1.0), tmp_path / "made")
+    root = tmp_path / "levelx"
+    root.mkdir()
+    for path in source.parent.iterdir():
+        shutil.copy(path, root / path.name.replace(".csv", ".CSV"))
+    result = invoke(root, "--out", tmp_path / "events.csv")
+    assert result.exit_code == 0, result.output
+    assert {r["recording"] for r in read_csv(tmp_path / "events.csv")} == {"00_tracks"}

@@ -119,6 +119,19 @@ def test_bad_plot_options_fail_before_tagging(args: list[str], fragment: str, re
     assert not (tmp_path / "plots").exists()
 
 
+def test_an_unreadable_map_found_in_the_dataset_layout_is_refused_before_tagging(tmp_path: Path) -> None:
+    pytest.importorskip("lanelet2")
+    track_file = tmp_path / "recorded_trackfiles" / "SCN_Cross" / "vehicle_tracks_000.csv"
+    track_file.parent.mkdir(parents=True)
+    scenes.write_csv(scenes.crossing(1.0), track_file)
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "maps" / "SCN_Cross.osm").write_text("<osm>x")
+    out = tmp_path / "events.csv"
+    result = invoke(track_file, "--out", out, "--plot", tmp_path / "plots")
+    assert_one_line_error(result, "SCN_Cross.osm: not a readable Lanelet2 map")
+    assert "tagged" not in result.stderr and not out.exists()
+
+
 def test_an_unreadable_map_is_refused_before_tagging_and_writes_no_events(recording: Path, tmp_path: Path) -> None:
     pytest.importorskip("lanelet2")
     bad = tmp_path / "bad.osm"

@@ -17,8 +17,8 @@ import idenet_cli.tag
 import idenet_cli.tag_output
 import numpy as np
 import pytest
+from idenet_cli._options import parse_pairs
 from idenet_cli.tag import app
-from idenet_cli.tag_options import parse_pairs
 from typer.testing import CliRunner
 
 from idenet_infer import EVENT_COLUMNS, Tagger
@@ -280,6 +280,8 @@ def test_parse_pairs_splits_ids_holding_a_dash_where_both_sides_are_the_recordin
     assert parse_pairs("-1--2", ids={"-1", "-2"}) == [("-1", "-2")]
     assert parse_pairs("A-1-B-2", ids={"A-1", "B-2"}) == [("A-1", "B-2")]
     assert parse_pairs("A-1-B-2") == [("A", "1-B-2")]  # before the ids are known: the first split
+    with pytest.raises(ValueError, match="'1-2-3' is ambiguous: it names '1' and '2-3' or '1-2' and '3'"):
+        parse_pairs("1-2-3", ids={"1", "2-3", "1-2", "3"})
 
 
 def test_negative_ids_listed_by_list_pairs_can_be_named_with_pairs(tmp_path: Path) -> None:
@@ -315,6 +317,15 @@ def test_ids_with_terminal_escapes_reach_neither_the_summary_nor_an_error_raw(tm
     bad = invoke(scenes.write_csv(scene, tmp_path / "evil_dup.csv"))
     assert_one_line_error(bad, "duplicate (track_id, frame_id)")
     assert "\x1b" not in bad.stderr and "\\x1b" in bad.stderr
+
+
+@pytest.mark.parametrize("markup", ["[/]", "[bold]X", "[link=http://x]Y"])
+def test_ids_that_look_like_rich_markup_print_as_they_are(tmp_path: Path, markup: str) -> None:
+    scene = dict(scenes.crossing(1.0))
+    scene["track_id"] = np.where(scene["track_id"] == "1", markup, "2")
+    result = invoke(scenes.write_csv(scene, tmp_path / "markup.csv"))
+    assert result.exit_code == 0, result.output
+    assert f"{markup}-2" in result.stdout and "\x1b" not in result.stdout
 
 
 def run_command(*args: object) -> subprocess.CompletedProcess:

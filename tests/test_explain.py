@@ -133,7 +133,9 @@ def test_command_plot_writes_a_picture(stop_scene, tmp_path):
     ("args", "message"),
     [
         (["--pair", "1-9"], "error: track 9 is not in {track}"),
-        (["--pair", "12"], "error: --pair '12': give two track ids as A-B"),
+        (["--pair", "12"], "error: --pair: '12' is not TRACK_ID-TRACK_ID"),
+        (["--pair", "1-2,1-3"], "error: --pair '1-2,1-3': give one pair of track ids as A-B"),
+        (["--pair", "1-1"], "error: --pair: '1-1' pairs a track with itself"),
         (["--pair", "1-2", "--map", "{bad}"], "error: {bad}: not a readable Lanelet2 map"),
         (["--pair", "1-2", "--map", "{missing}"], "error: {missing}: no such map file"),
     ],

@@ -314,10 +314,10 @@ def write_av2(folder: Path, **change) -> Path:
 @pytest.mark.parametrize(
     ("column", "bad", "message"),
     [
-        ("timestep", None, "table row 0, column timestep: empty"),
-        ("timestep", "x", "table row 0, column timestep: 'x' is not a whole number"),
-        ("timestep", 0.7, "table row 0, column timestep: '0.7' is not a whole number"),
-        ("track_id", None, "table row 0, column track_id: empty"),
+        ("timestep", None, "row 0, column timestep: empty"),
+        ("timestep", "x", "row 0, column timestep: 'x' is not a whole number"),
+        ("timestep", 0.7, "row 0, column timestep: '0.7' is not a whole number"),
+        ("track_id", None, "row 0, column track_id: empty"),
     ],
 )
 def test_an_argoverse2_file_with_a_bad_timestep_or_track_id_names_it(tmp_path, column, bad, message):
@@ -336,6 +336,9 @@ def test_an_argoverse2_file_over_the_size_limit_is_refused_before_reading(tmp_pa
 
     path = write_av2(tmp_path)
     monkeypatch.setattr(track_csv, "MAX_FILE_BYTES", path.stat().st_size - 1)
+    import pyarrow.parquet as pq
+
+    monkeypatch.setattr(pq, "read_table", lambda *a, **k: pytest.fail("read past the size limit"))
     with pytest.raises(TrackFileError, match=r"larger than the 0 MiB a track file may hold \(MAX_FILE_BYTES\)"):
         load_tracks(path)
 

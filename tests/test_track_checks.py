@@ -170,3 +170,16 @@ def test_one_huge_cell_is_refused_or_ignored_without_gigabytes(tmp_path, scene):
     finally:
         tracemalloc.stop()
     assert peak < 20 * 2**20  # 20 MB for a 0.2 MB file, not the 7.9 GB of a table sized by its longest cell
+
+
+@pytest.mark.parametrize("blank", ["", "  "])
+def test_an_empty_track_id_is_refused_naming_its_row(scene, blank):
+    columns = {k: np.asarray(v).astype(object) if k == "track_id" else v for k, v in scene.items()}
+    columns["track_id"][4] = blank
+    with pytest.raises(TrackFileError, match="row 6, column track_id: empty"):
+        tracks_from_columns(columns)
+
+
+def test_row_numbers_must_name_every_row(scene):
+    with pytest.raises(TrackFileError, match="3 row numbers for"):
+        tracks_from_columns(scene, row_numbers=np.arange(3))
