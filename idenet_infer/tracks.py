@@ -331,7 +331,7 @@ def tracks_from_columns(
         id_text = raw_ids.astype(np.int64).astype(str)
     else:
         id_text = _text(where, "track_id", raw_ids)
-    empty = np.char.str_len(np.char.strip(id_text.astype(str))) == 0
+    empty = id_text == ""  # _text strips the cells
     if empty.any():  # an empty id would merge unrelated rows into one track named ''
         raise TrackFileError(f"{where}: {where.row(int(np.argmax(empty)))}, column track_id: empty")
     track_id, int_ids = _typed_ids(raw_ids, id_text)
