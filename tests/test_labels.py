@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -160,13 +159,11 @@ def test_front_zone_contains_and_distance():
 
 
 @pytest.mark.realdata
-def test_labelling_ft_000_is_vectorised_fast_and_sensible(data_root):
+def test_labelling_ft_000_gives_its_known_counts(data_root):
+    """Its speed is tests/bench/test_bench_labels.py's (no timing in a unit test: the machine is shared)."""
     scenario = "DR_USA_Roundabout_FT"
     tracks = load_tracks(data_root / "recorded_trackfiles" / scenario / "vehicle_tracks_000.csv.gz")
-    start = time.perf_counter()
     samples = label_recording(tracks, [], LabelConfig())
-    elapsed = time.perf_counter() - start
-    assert elapsed <= 5.0
     assert len(samples) == 1222
     counts = {k: int((samples.whether == k).sum()) for k in (POSITIVE, NEGATIVE, NOT_SURE)}
     # the paper's FT averages 99 per recording; v2's following test (start on the other's path) keeps 2 merges more

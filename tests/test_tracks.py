@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import gzip
-import time
 
 import numpy as np
 import pytest
@@ -203,13 +202,8 @@ def test_any_valid_recording_round_trips_rows_and_pairs_see_consistent_frames(n_
 
 
 @pytest.mark.realdata
-def test_reading_a_30000_row_recording_takes_well_under_a_second(data_root):
-    path = data_root / "recorded_trackfiles" / "DR_USA_Intersection_MA" / "vehicle_tracks_000.csv.gz"
-    timings = []
-    for _ in range(3):  # best of three: the machine is shared with other test runs
-        start = time.perf_counter()
-        tracks = load_tracks(path)
-        timings.append(time.perf_counter() - start)
+def test_a_real_recording_reads_every_row_and_track(data_root):
+    """Its speed is tests/bench/test_bench_tracks.py's (a timed unit test failed on a loaded machine)."""
+    tracks = load_tracks(data_root / "recorded_trackfiles" / "DR_USA_Intersection_MA" / "vehicle_tracks_000.csv.gz")
     assert len(tracks) == 30472
     assert len(tracks.ids) == 156
-    assert min(timings) < 0.6
