@@ -18,7 +18,11 @@ the model calls and negatives it leaves alone. For each group, three readings of
   of its standstill's seconds;
 - **stands again ahead** (map-free, from its own track): after the standstill it stands again, for at
   least ``AGAIN_S``, within ``stop_reach_m + front_zone_depth_m`` of driving (a car waiting short of the
-  line would move up and stop at it).
+  line would move up and stop at it);
+- **where the other crosses ahead** (map-free, from the pair alone, what the network's path inputs see):
+  how far along the standing car's heading the other car passes closest to that line during the
+  standstill (within ``CROSS_M`` of it); a car standing short of the line would see the traffic it waits
+  for pass farther ahead.
 
 Then the best F1 a veto of the model's calls by the spot's stop rate reaches (cuts 0.05-0.5). If the
 map-free readings separated the groups, a recording-level input could buy precision; the table says
@@ -56,6 +60,8 @@ MIN_PASSING = 4
 QUEUE_M = 10.0
 #: A later standstill counts when it lasts at least this long (s).
 AGAIN_S = 1.0
+#: The other car crosses the standing car's heading line when it passes within this many metres of it.
+CROSS_M = 3.0
 
 
 def longest_standstills(samples: Samples, longer_s: float, stop_mps: float) -> np.ndarray:
@@ -82,7 +88,7 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
     from idenet_train.maps import distance_to_stop_line, load_map
 
     n = len(samples)
-    out = {key: np.full(n, np.nan) for key in ("line_m", "spot_rate", "queued", "again_m")}
+    out = {key: np.full(n, np.nan) for key in ("line_m", "spot_rate", "queued", "again_m", "cross_m")}
     cos_spot = np.cos(np.radians(SPOT_DEG))
     zones_of: dict[str, tuple] = {}  # each scenario's map is read once
     for scenario, recording in sorted(set(zip(samples.scenario, samples.recording, strict=True))):
@@ -106,6 +112,7 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
             x, y, c, s = f[a, agent, 0], f[a, agent, 1], f[a, agent, 4], f[a, agent, 5]
             ahead, _ = distance_to_stop_line(zones, np.array([x]), np.array([y]), np.array([np.arctan2(s, c)]))
             out["line_m"][i] = ahead[0]
+            out["cross_m"][i] = crossing_ahead_m(f[a:b, 1 - agent, :2] - (x, y), c, s)
             pair_ids = samples.track_ids[i]
             near = vehicle & (np.abs(tracks.x - x) < SPOT_M) & (np.abs(tracks.y - y) < SPOT_M)
             near &= np.hypot(tracks.x - x, tracks.y - y) < SPOT_M
@@ -137,6 +144,16 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
     return out
 
 
+def crossing_ahead_m(rel: np.ndarray, cos: float, sin: float) -> float:
+    """Distance ahead along the heading ``(cos, sin)`` at which the other car, at positions ``rel`` relative
+    to the standing car, passes closest to its heading line (NaN when it never comes within :data:`CROSS_M`
+    of the line ahead)."""
+    lon = rel[:, 0] * cos + rel[:, 1] * sin
+    lat = np.abs(rel[:, 1] * cos - rel[:, 0] * sin)
+    ahead = np.flatnonzero((lon > 0) & (lat < CROSS_M))
+    return float(lon[ahead[np.argmin(lat[ahead])]]) if len(ahead) else np.nan
+
+
 def next_standstill_m(x: np.ndarray, y: np.ndarray, standing: np.ndarray, after: int) -> float:
     """Driving distance from the first moving step at or after ``after`` to the first step of the track's
     next standstill of at least :data:`AGAIN_S` (inf where none follows, or the car never moves again: a
@@ -158,7 +175,7 @@ def next_standstill_m(x: np.ndarray, y: np.ndarray, standing: np.ndarray, after:
 
 def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule: LabelConfig) -> list[list[str]]:
     """One table row per group: pairs, the map's line bands, the spot's stop rate quartiles, queued share,
-    share standing again ahead."""
+    share standing again ahead, where the other crosses ahead (quartiles, share of the group crossing)."""
     rows = []
     zone_end = rule.stop_reach_m + rule.front_zone_depth_m
     for name, member in groups.items():
@@ -169,7 +186,11 @@ def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule:
         quartiles = " / ".join(f"{q:.2f}" for q in np.percentile(rated, [25, 50, 75])) if len(rated) else "n/a"
         share = [f"{band.mean():.2f}" if len(line) else "n/a" for band in bands]
         again = f"{(read['again_m'][member] <= zone_end).mean():.2f}"
-        rows.append([name, str(int(member.sum())), *share, quartiles, f"{(queued > 0.5).mean():.2f}", again])
+        cross = read["cross_m"][member]
+        cross = cross[~np.isnan(cross)]
+        crossing = " / ".join(f"{q:.1f}" for q in np.percentile(cross, [25, 50, 75])) if len(cross) else "n/a"
+        crossing += f" ({len(cross) / max(1, int(member.sum())):.2f})"
+        rows.append([name, str(int(member.sum())), *share, quartiles, f"{(queued > 0.5).mean():.2f}", again, crossing])
     return rows
 
 
@@ -224,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
                 "spot stop rate (quartiles)",
                 "queued",
                 "stands again ahead",
+                "other crosses ahead, m (quartiles; share crossing)",
             ]
         )
     )
@@ -235,9 +257,13 @@ def main(argv: list[str] | None = None) -> int:
     scored = {cut: detection_metrics(samples.whether, d)["f1"] for cut, d in vetoes.items()}
     cut = max(scored, key=lambda k: scored[k])
     again = detection_metrics(samples.whether, decided & ~(read["again_m"] <= zone_end))["f1"]
+    far = {m: decided & ~(read["cross_m"] > m) for m in range(10, 31, 2)}  # NaN (no crossing) is never vetoed
+    far_f1 = {m: detection_metrics(samples.whether, d)["f1"] for m, d in far.items()}
+    best_m = max(far_f1, key=lambda k: far_f1[k])
     print()
     print(f"every-pair F1 {base:.4f}; best veto by the spot's stop rate (cut {cut:.2f}): {scored[cut]:.4f}; ", end="")
-    print(f"veto where the car stands again ahead: {again:.4f}")
+    print(f"veto where the car stands again ahead: {again:.4f}; ", end="")
+    print(f"best veto where the other crosses farther ahead (beyond {best_m} m): {far_f1[best_m]:.4f}")
     return 0
 
 
