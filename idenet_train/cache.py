@@ -32,8 +32,10 @@ def build_cache(
     ``out/<scenario>/<recording>.npz`` (what ``idenet label`` does); returns the paper's statistics table.
 
     The root and scenarios are resolved as in :func:`~idenet_infer.layout.scenario_recordings`; a
-    scenario without a map gets no stop rule. A scenario's old files are replaced only once all its
-    recordings are labelled (a bad track file leaves them as they were), each file written atomically.
+    scenario without a map gets no stop rule. A scenario's files are written only once all its
+    recordings are labelled (a bad track file leaves them as they were), each atomically over its old one,
+    and files of recordings no longer in the dataset are removed last: an interrupt while writing leaves
+    every recording's file whole, old or new, and none missing.
     ``on_recording(scenario, path, done, total)`` is called before each recording, as in
     :func:`idenet_train.label_stats.label_stats` (for a progress bar). Raises
     :class:`~idenet_infer.layout.DataError` for a bad root or scenario and
@@ -53,11 +55,14 @@ def build_cache(
     for name, _zones, parts in label_scenarios(label, data, scenario_names, on_recording):
         folder = Path(out) / name
         folder.mkdir(parents=True, exist_ok=True)
-        for stale in folder.glob("*.npz"):
-            stale.unlink()
-        for part in parts:
+        written = set()
+        for part in parts:  # each over its old file atomically: an interrupt leaves every file whole
             if len(part):
                 save_samples(part, folder / f"{part.recording[0]}.npz")
+                written.add(f"{part.recording[0]}.npz")
+        for stale in folder.glob("*.npz"):  # recordings gone from the dataset: only once all are written
+            if stale.name not in written:
+                stale.unlink()
         w = np.concatenate([part.whether for part in parts]) if parts else np.zeros(0, np.int8)
         kept = balanced_counts(*(int((w == k).sum()) for k in (POSITIVE, NEGATIVE, NOT_SURE)))
         stats.append((name, *(kept[k] for k in ("samples", "positive", "negative", "not_sure"))))

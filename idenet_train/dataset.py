@@ -15,6 +15,7 @@ that loads in well under a second per recording. The cache layout is ``DIR/<scen
 from __future__ import annotations
 
 import os
+import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -235,8 +236,15 @@ def save_samples(samples: Samples, path: str | os.PathLike) -> Path:
 
 
 def _load_one(path: Path) -> Samples:
-    with np.load(path, allow_pickle=False) as data:
-        return Samples(**{f.name: data[f.name] for f in fields(Samples)})
+    """One cached recording; a damaged or foreign file is a ``DataError`` naming it (rerun ``idenet label``)."""
+    from idenet_infer.layout import DataError
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return Samples(**{f.name: data[f.name] for f in fields(Samples)})
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as err:
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise DataError(f"{path}: not a readable label cache file ({reason}); rerun `idenet label`") from None
 
 
 def load_samples(

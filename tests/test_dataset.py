@@ -209,6 +209,30 @@ def test_a_bad_track_file_leaves_the_scenarios_cache_as_it_was(tmp_path):
     assert {p.name: p.read_bytes() for p in (out / "DR_USA_Roundabout_XX").iterdir()} == before
 
 
+def test_an_interrupt_while_writing_the_cache_leaves_every_recordings_file_whole(tmp_path, monkeypatch):
+    import idenet_train.dataset
+    from idenet_train.cache import build_cache
+
+    root, out = _fake_root(tmp_path), tmp_path / "cache"
+    build_cache(out, root, ["XX"])
+    folder = out / "DR_USA_Roundabout_XX"
+    names, pairs = sorted(p.name for p in folder.iterdir()), len(load_samples(out))
+    assert len(names) >= 2
+    real, saved = idenet_train.dataset.save_samples, []
+
+    def interrupted_after_one(samples, path):
+        if saved:
+            raise KeyboardInterrupt
+        saved.append(path)
+        return real(samples, path)
+
+    monkeypatch.setattr(idenet_train.dataset, "save_samples", interrupted_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        build_cache(out, root, ["XX"])
+    assert sorted(p.name for p in folder.iterdir()) == names  # none deleted, no temporary left
+    assert len(load_samples(out)) == pairs  # every file whole
+
+
 def test_label_command_one_scenario_by_short_name(tmp_path):
     root = _fake_root(tmp_path)
     result = runner.invoke(app, ["label", "--data", str(root), "--scenario", "XX", "--out", str(tmp_path / "c")])
@@ -244,3 +268,22 @@ def test_label_command_names_a_broken_track_file(tmp_path):
     result = runner.invoke(app, ["label", "--data", str(root), "--out", str(tmp_path / "c")])
     assert result.exit_code == 1
     assert f"error: {bad}: row 5, column y: 'oops' is not a number" in result.output
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "text", "missing key"])
+def test_a_damaged_cache_file_is_an_error_naming_it(tmp_path, damage):
+    from idenet_infer.layout import DataError
+    from idenet_train.cache import build_cache
+
+    root, out = _fake_root(tmp_path), tmp_path / "cache"
+    build_cache(out, root, ["XX"])
+    path = sorted((out / "DR_USA_Roundabout_XX").iterdir())[0]
+    data = path.read_bytes()
+    if damage == "missing key":
+        with np.load(path) as npz:
+            kept = {k: npz[k] for k in npz.files if k != "rules"}
+        np.savez(path.with_suffix(""), **kept)  # np.savez adds the .npz back
+    else:
+        path.write_bytes({"truncated": data[: len(data) // 2], "empty": b"", "text": b"hi\n"}[damage])
+    with pytest.raises(DataError, match=f"{path}: not a readable label cache file"):
+        load_samples(out)
