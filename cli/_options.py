@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import os
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Annotated
 
@@ -18,6 +19,57 @@ CacheOption = Annotated[
         "--data", help="Label cache written by `idenet label` (DIR/<scenario>/<recording>.npz), not the dataset root."
     ),
 ]
+
+
+def check_writable(path: Path, option: str, suffixes: Sequence[str], *, make_folder: bool = False) -> None:
+    """Fail before any work when ``path`` cannot be an output: wrong suffix, a folder, a missing folder
+    (unless the command makes it, ``make_folder``: then the nearest existing folder must be writable)."""
+    if path.is_dir():
+        raise ValueError(f"{option} {path}: is a folder, not a file")
+    if path.suffix.lower() not in suffixes:
+        raise ValueError(f"{option} {path}: the file name must end in {' or '.join(suffixes)}")
+    parent = path.parent
+    if make_folder:
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+    if not parent.is_dir():
+        raise ValueError(f"{option} {path}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{option} {path}: folder {parent} is not writable")
+
+
+def check_not_input(path: Path, option: str, inputs: Sequence[Path]) -> None:
+    """Refuse an output that is (by path, symlink or hard link) one of the inputs: it would replace it."""
+    from idenet_infer.files import same_file  # imported here: --help imports typer alone
+
+    for source in inputs:
+        if source is not None and same_file(path, source):
+            raise ValueError(f"{option} {path}: is the input {source}; writing there would replace it")
+
+
+def check_report(path: Path, option: str) -> None:
+    """A markdown report whose sections a command replaces, found fit before the work: a ``.md`` file in an
+    existing folder and, where it exists, UTF-8 text (its other sections are kept)."""
+    check_writable(path, option, (".md",))
+    if path.exists():
+        try:
+            path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise ValueError(f"{option} {path}: not a UTF-8 text file; give a markdown report") from None
+
+
+def check_folder_output(path: Path, option: str) -> None:
+    """Fail before any work when ``path`` cannot be an output folder (the command makes it and its parents):
+    a file there, or a file where one of its parents would go."""
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{option} {path}: is a file, not a folder")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
 
 
 def parse_pairs(text: str, ids: Iterable[str] = (), option: str = "--pairs") -> list[tuple[str, str]]:

@@ -56,7 +56,10 @@ def analyze(
         fail("the analysis figures need the viz extra: pip install 'idenet[viz]'")
     from idenet_viz.analyze_run import run_analysis
 
+    from ._options import check_folder_output
+
     with user_errors():
+        check_folder_output(out, "--out")  # found out now, not after the analysis
         run_analysis(
             checkpoint,
             data,
@@ -101,7 +104,12 @@ def type_check(
 
     from idenet_viz.analyze_run import run_type_check, type_check_lines
 
+    from ._options import check_not_input, check_writable
+
     with user_errors():
+        if json_out is not None:  # found out now, not after the check's minutes
+            check_writable(json_out, "--json", (".json",), make_folder=True)
+            check_not_input(json_out, "--json", [checkpoint])
         result = run_type_check(
             checkpoint, data, max_pairs, noise_m, seed, log=lambda msg: typer.echo(msg, err=True), scenarios=scenario
         )
@@ -110,6 +118,7 @@ def type_check(
     if json_out is not None:
         from idenet_infer.files import atomic_write
 
+        json_out.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(json_out, "w") as fh:
             fh.write(json.dumps(result, indent=1) + "\n")
 

@@ -78,7 +78,14 @@ def evaluate(
         fail("give a checkpoint, or --baselines for the baselines alone")
     if (refit or results is not None) and not baselines:
         fail("--refit and --results go with --baselines")
-    with user_errors():
+    from ._options import check_not_input, check_report, check_writable
+
+    with user_errors():  # outputs found fit before the minutes of scoring
+        if json_out is not None:
+            check_writable(json_out, "--json", (".json",), make_folder=True)
+            check_not_input(json_out, "--json", [checkpoint])
+        if results is not None:
+            check_report(results, "--results")
         ckpt = load_checkpoint(checkpoint) if checkpoint is not None else None
         cache = resolve_cache(data)
         names = resolve_scenarios(cache, scenario)

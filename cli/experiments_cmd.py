@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from ._exit import user_errors
-from ._options import DEFAULT_CACHE, CacheOption
+from ._options import DEFAULT_CACHE, CacheOption, check_folder_output, check_report
 
 DEFAULT_OUT = Path("docs/RESULTS.md")
 DEFAULT_WORK = Path("runs/experiments")
@@ -50,7 +50,8 @@ def experiments(
 
     with user_errors():
         cache = resolve_cache(data)
-        check_report(out)
+        check_report(out, "--out")  # before hours of runs
+        check_folder_output(work, "--work")
     command = "idenet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     results = run_experiments(
         cache,
@@ -61,18 +62,6 @@ def experiments(
         log=lambda msg: typer.echo(msg, err=True),
     )
     typer.echo(f"{len(results['runs'])} runs in {results['wall_seconds'] / 60:.1f} min -> {out}")
-
-
-def check_report(out: Path) -> None:
-    """``--out`` can take the report, found out before hours of runs: not a folder, and, where it exists, a
-    UTF-8 text file (its other sections are kept)."""
-    if out.is_dir():
-        raise ValueError(f"--out {out}: is a folder; give a markdown file such as {out / 'RESULTS.md'}")
-    if out.exists():
-        try:
-            out.read_text()
-        except UnicodeDecodeError:
-            raise ValueError(f"--out {out}: not a UTF-8 text file; give a markdown report") from None
 
 
 def register(app: typer.Typer) -> None:

@@ -34,10 +34,11 @@ def export(
     """
     from idenet_export.pipeline import export_checkpoint
 
-    from .tag_output import check_writable
+    from ._options import check_not_input, check_writable
 
     with user_errors():  # ExportError is an IdenetError
         check_writable(out, "--out", (".onnx",))  # before the export and its parity check
+        check_not_input(out, "--out", [checkpoint])
         export_checkpoint(checkpoint, out, int8=int8, log=lambda msg: typer.echo(msg, err=True))
 
 

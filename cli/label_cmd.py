@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ._exit import fail, user_errors
+from ._exit import user_errors
 
 if TYPE_CHECKING:
     from idenet_train.label_stats import ScenarioLabelStats
@@ -56,8 +56,15 @@ def label(
     drawn from them when training and evaluating)."""
     from rich.console import Console
 
+    from idenet_infer.layout import is_dataset_root
     from idenet_train.cache import build_cache
 
+    from ._options import check_folder_output
+
+    with user_errors():
+        check_folder_output(out, "--out")
+        if is_dataset_root(out):
+            raise ValueError(f"--out {out}: is a dataset root; give the cache a folder of its own (cache/labels)")
     console = Console()
     with user_errors(), labelling_progress(console) as show:
         stats = build_cache(out, data, scenario, on_recording=show)
@@ -130,8 +137,11 @@ def label_stats(
     from idenet_train.label_stats import label_stats as compute
     from idenet_train.label_stats import totals
 
-    if json_out is not None and json_out.is_dir():  # found out now, not after minutes of labelling
-        fail(f"--json {json_out} is a folder; give a file name such as {json_out / 'label_stats.json'}")
+    from ._options import check_writable
+
+    if json_out is not None:  # found out now, not after minutes of labelling
+        with user_errors():
+            check_writable(json_out, "--json", (".json",), make_folder=True)
     console = Console()
     with user_errors():
         with labelling_progress(console) as show:

@@ -50,7 +50,7 @@ def build_options(
     """Validate everything that can be checked without reading the recording (or tagging a folder)."""
     from idenet_infer.tagger import MAX_THREADS
 
-    from .tag_output import check_not_input
+    from ._options import check_not_input
 
     if not recording.exists():
         raise ValueError(f"{recording}: no such file")
@@ -100,13 +100,13 @@ def with_reader_options(options: TagOptions, agent_types: str | None, list_what:
 
 def _check_file(options: TagOptions) -> None:
     """The single-file outputs are writable and the plotting extra is there, so no tagging is wasted."""
-    from .tag_output import check_writable
+    from ._options import check_writable
 
     out, frames, plot, map_path = options.out, options.frames, options.plot, options.map_path
     if options.workers != 1 or options.ray is not None:
         raise ValueError("--workers and --ray tag a folder of recordings; give a folder, or drop them")
     if out is not None:
-        check_writable(out, "--out")
+        check_writable(out, "--out", (".csv", ".json", ".parquet"))
     if frames is not None:
         check_writable(frames, "--frames", (".csv",))
     if out is not None and frames is not None and out.resolve() == frames.resolve():
@@ -131,7 +131,7 @@ def _check_file(options: TagOptions) -> None:
 
 def _check_folder(options: TagOptions) -> None:
     """A folder goes to ``tag_dataset``, which writes one events table and nothing per recording."""
-    from .tag_output import check_not_input, check_writable
+    from ._options import check_not_input, check_writable
 
     folder, out, workers, ray = options.recording, options.out, options.workers, options.ray
     if out is None:

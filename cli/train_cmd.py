@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
@@ -81,7 +82,10 @@ def train(
         for option, given in (("--init", init is not None), ("--resume", resume), ("--finalize", finalize)):
             if asked and given:
                 fail(f"{flag} sets the {what} of a new model; {option} keeps its checkpoint's {what}")
+    from ._options import check_folder_output
+
     with user_errors():
+        check_folder_output(out, "--out")
         cfg = preset(config)
         if without:
             cfg = replace(cfg, model=without_inputs(cfg.model, without))
@@ -90,6 +94,8 @@ def train(
         cache = resolve_cache(data)
         names = resolve_scenarios(cache, scenario)
         train_set, val_set = load_split(cache, names, "train"), load_split(cache, names, "val")
+    if lr is not None and not math.isfinite(lr):
+        fail(f"--lr {lr}: the learning rate must be a finite number")
     if resume and not (out / "last.pt").is_file():
         fail(f"--resume: {out / 'last.pt'} does not exist")
     cfg = replace(
@@ -119,6 +125,11 @@ def train(
         with user_errors():
             start = load_checkpoint(init).model
         info["init"] = str(init)
+    if resume:  # a damaged last.pt: one error line now, not a traceback from inside the training
+        from idenet_train.checkpoint import load_checkpoint
+
+        with user_errors():
+            load_checkpoint(out / "last.pt")
     result = run_training(train_set, val_set, cfg, out, resume=resume, data_info=info, init=start)
     val = result.best.metrics["val"]
     typer.echo(

@@ -79,7 +79,9 @@ def check_parity(
             got = session.run(list(OUTPUT_NAMES), {"raw": raw, "mask": mask})
             for name, e, g in zip(OUTPUT_NAMES, expected, got, strict=True):
                 valid = np.ones(len(e), bool) if name == "p_whether" else mask
-                worst[name] = max(worst[name], float(np.abs(e[valid] - g[valid]).max()))
+                diff = np.abs(e[valid] - g[valid])
+                # a non-finite output (NaN weights) is no agreement: max() would let NaN through
+                worst[name] = max(worst[name], float(diff.max()) if np.isfinite(diff).all() else np.inf)
     finally:
         torch.set_num_threads(threads)
     return ParityReport(worst, len(batches))

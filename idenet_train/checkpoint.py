@@ -69,15 +69,19 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         raise CheckpointError(f"{path}: not an IDE-Net checkpoint ({type(err).__name__})") from None
     if not isinstance(payload, dict) or payload.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path}: not an IDE-Net checkpoint (format version {FORMAT_VERSION} expected)")
-    model = IDENet(ModelConfig(**payload["model_config"]))
-    model.load_state_dict(payload["model_state"])
-    model.eval()
-    return Checkpoint(
-        model=model,
-        type_names=payload["type_names"],
-        frame_interval_ms=payload["frame_interval_ms"],
-        train_config=payload["train_config"],
-        data=payload["data"],
-        metrics=payload["metrics"],
-        state=payload["state"],
-    )
+    try:  # the right version with the wrong contents: a missing key, a foreign config, mismatched weights
+        model = IDENet(ModelConfig(**payload["model_config"]))
+        model.load_state_dict(payload["model_state"])
+        model.eval()
+        return Checkpoint(
+            model=model,
+            type_names=payload["type_names"],
+            frame_interval_ms=payload["frame_interval_ms"],
+            train_config=payload["train_config"],
+            data=payload["data"],
+            metrics=payload["metrics"],
+            state=payload["state"],
+        )
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        reason = str(err).strip().splitlines()[0][:200] if str(err).strip() else type(err).__name__
+        raise CheckpointError(f"{path}: a damaged IDE-Net checkpoint ({type(err).__name__}: {reason})") from None

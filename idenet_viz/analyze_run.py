@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from idenet_infer.files import atomic_write
 from idenet_infer.layout import short_name
 from idenet_viz import analysis
 
@@ -133,6 +134,8 @@ def run_analysis(
     ckpt = load_checkpoint(checkpoint)
     cache = resolve_cache(cache)
     log_path = find_metrics_log(checkpoint, run)
+    if log_path is not None:
+        analysis.read_metrics_log(log_path)  # a bad log found now, before any file is written
     scenarios = _scenarios(ckpt, cache)
     names, label = list(ckpt.type_names), model_label(checkpoint, ckpt)
     rng = np.random.default_rng(seed)
@@ -162,8 +165,10 @@ def run_analysis(
             reports["train"].summary["type_shares"], reports["test"].summary["type_shares"]
         ),
     }
-    (out / REPORT).write_text(json.dumps(summary, indent=1, default=float) + "\n")
-    (out / REPORT_MD).write_text(report_markdown(summary))
+    with atomic_write(out / REPORT, "w") as fh:
+        fh.write(json.dumps(summary, indent=1, default=float) + "\n")
+    with atomic_write(out / REPORT_MD, "w") as fh:
+        fh.write(report_markdown(summary))
     log(f"wrote {out / REPORT} and {out / REPORT_MD}")
     test_steps = analysis.steps_from_report(reports["test"])
     train_steps = analysis.steps_from_report(reports["train"])

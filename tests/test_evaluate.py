@@ -269,3 +269,69 @@ def test_the_type_temperature_is_one_for_a_soft_head_and_rises_for_a_sharp_one_w
     before = model.tag(batch.raw, batch.mask)["p_what"].argmax(-1)
     model.cfg.what_temperature = sharp
     assert torch.equal(model.tag(batch.raw, batch.mask)["p_what"].argmax(-1), before)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(cache, tmp_path_factory):
+    """A one-epoch checkpoint trained on the cache (the commands below need a real one)."""
+    out = tmp_path_factory.mktemp("ckpt") / "run"
+    result = _cli("train", "--data", str(cache), "--scenario", "FT", "--out", str(out), "--epochs", "1")
+    assert result.exit_code == 0, result.output
+    return out / "best.pt"
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["evaluate", "{ckpt}", "--data", "{cache}", "--json", "{tmp}"], "is a folder, not a file"),
+        (["evaluate", "{ckpt}", "--data", "{cache}", "--json", "{tmp}/m.txt"], "must end in .json"),
+        (["evaluate", "{ckpt}", "--data", "{cache}", "--json", "{ckpt}"], "must end in .json"),
+        (["evaluate", "--baselines", "--data", "{cache}", "--results", "{tmp}/binary.md"], "not a UTF-8 text file"),
+        (["evaluate", "--baselines", "--data", "{cache}", "--results", "{tmp}/no/R.md"], "does not exist"),
+        (["type-check", "{ckpt}", "--data", "{cache}", "--json", "{tmp}"], "is a folder, not a file"),
+        (["train", "--data", "{cache}", "--out", "{tmp}/afile", "--epochs", "1"], "is a file, not a folder"),
+        (["train", "--data", "{cache}", "--out", "{tmp}/r", "--epochs", "1", "--lr", "inf"], "must be a finite"),
+        (
+            ["train", "--data", "{cache}", "--out", "{tmp}/junk", "--epochs", "1", "--resume"],
+            "not an IDE-Net checkpoint",
+        ),
+        (["experiments", "--data", "{cache}", "--out", "{tmp}/no/R.md"], "folder {tmp}/no does not exist"),
+        (["experiments", "--data", "{cache}", "--out", "{tmp}/R.json"], "must end in .md"),
+        (["experiments", "--data", "{cache}", "--out", "{tmp}/R.md", "--work", "{tmp}/afile"], "is a file, not a"),
+        (["export", "{tmp}/same.onnx", "--out", "{tmp}/same.onnx"], "is the input"),
+        (["label", "--data", "{tmp}/root", "--out", "{tmp}/root"], "is a dataset root"),
+    ],
+)
+def test_an_output_that_cannot_be_written_or_names_an_input_is_refused_before_the_work(
+    cache, checkpoint, tmp_path, args, message
+):
+    (tmp_path / "binary.md").write_bytes(b"\xff\xfe not text")
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "last.pt").write_text("hi")
+    (tmp_path / "same.onnx").write_bytes(checkpoint.read_bytes())
+    (tmp_path / "root" / "recorded_trackfiles").mkdir(parents=True)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    result = _cli(*[a.format(cache=cache, ckpt=checkpoint, tmp=tmp_path) for a in args])
+    assert result.exit_code == 1, result.output
+    assert message.format(tmp=tmp_path) in result.output and "Traceback" not in result.output
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before  # nothing written
+
+
+@pytest.mark.parametrize("damage", ["no type names", "foreign config", "other width"])
+def test_a_damaged_checkpoint_is_one_error_line_naming_it(checkpoint, cache, tmp_path, damage):
+    import torch
+
+    payload = torch.load(checkpoint, weights_only=True)
+    if damage == "no type names":
+        del payload["type_names"]
+    elif damage == "foreign config":
+        payload["model_config"] = dict(payload["model_config"], bogus=1)
+    else:
+        payload["model_config"] = dict(payload["model_config"], hidden=64)
+    bad = tmp_path / "bad.pt"
+    torch.save(payload, bad)
+    for args in (["evaluate", str(bad), "--data", str(cache)], ["export", str(bad), "--out", str(tmp_path / "m.onnx")]):
+        result = _cli(*args)
+        assert result.exit_code == 1 and f"{bad}: a damaged IDE-Net checkpoint" in result.output, result.output
+        assert "Traceback" not in result.output

@@ -158,6 +158,17 @@ def test_export_writes_nothing_when_parity_fails(tmp_path: Path, monkeypatch: py
     assert sorted(p.name for p in tmp_path.iterdir()) == ["idenet.onnx", "m.pt"]
 
 
+def test_a_checkpoint_with_nan_weights_fails_parity_and_writes_nothing(tmp_path: Path) -> None:
+    path = tiny_checkpoint(tmp_path / "m.pt")
+    ckpt = load_checkpoint(path)
+    with torch.no_grad():
+        next(ckpt.model.parameters()).fill_(float("nan"))  # what --lr inf used to train
+    save_checkpoint(path, ckpt)
+    with pytest.raises(ExportError, match="inf"):
+        export_checkpoint(path, tmp_path / "nan.onnx", recordings=[])
+    assert not (tmp_path / "nan.onnx").exists()
+
+
 def test_int8_export_is_quantised_loads_in_the_sdk_and_reports_agreement(tmp_path: Path, scene_file: Path) -> None:
     ckpt = tiny_checkpoint(tmp_path / "m.pt")
     report = export_checkpoint(ckpt, tmp_path / "m.onnx", int8=True, recordings=[scene_file])

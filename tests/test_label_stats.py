@@ -229,7 +229,8 @@ def test_command_prints_both_tables_and_writes_json_that_matches_the_label_cache
             "error: INTERACTION data root {tmp}/missing (from --data) has no recorded_trackfiles/",
         ),
         (["--scenario", "QQ"], "error: unknown scenario 'QQ'"),
-        (["--json", "{tmp}"], "error: --json {tmp} is a folder; give a file name"),
+        (["--json", "{tmp}"], "error: --json {tmp}: is a folder, not a file"),
+        (["--json", "{tmp}/stats.txt"], "error: --json {tmp}/stats.txt: the file name must end in .json"),
     ],
 )
 def test_command_bad_input_is_one_error_line_and_exit_1(root, tmp_path, args, message):

@@ -252,6 +252,11 @@ def test_analyze_command_end_to_end(tmp_path):
     assert "| paper's claim | train | test |" in table and "| Noticing farther apart than Yielding" in table
     bad = CliRunner().invoke(app, ["analyze", str(tmp_path / "none.pt"), "--data", str(cache)])
     assert bad.exit_code == 1 and "no such checkpoint" in bad.output
+    (run / "metrics.jsonl").write_text("not json\n")
+    fresh = tmp_path / "fresh"
+    bad = CliRunner().invoke(app, ["analyze", str(run / "best.pt"), "--data", str(cache), "--out", str(fresh)])
+    assert bad.exit_code == 1 and "metrics.jsonl, line 1: not JSON" in bad.output
+    assert not fresh.exists()  # refused before any figure or report was written
 
 
 def test_rule_windows_of_a_crossing():
