@@ -39,7 +39,11 @@ def user_errors() -> Iterator[None]:
         fail(str(err))
 
 
-def run(app: typer.Typer) -> NoReturn:
+#: What an interrupted ``idenet-tag`` run leaves: folder runs keep their finished recordings.
+TAG_INTERRUPTED = "interrupted: finished work is kept; rerun the same command to resume"
+
+
+def run(app: typer.Typer, interrupted_note: str = TAG_INTERRUPTED) -> NoReturn:
     """A console entry point: run ``app`` and exit with the code of the table.
 
     Click's usage errors become one ``error:`` line (exit 2); Ctrl-C, and SIGTERM/SIGHUP in a folder
@@ -58,5 +62,5 @@ def run(app: typer.Typer) -> NoReturn:
 
         code = EXIT_INTERRUPTED if interrupted else code
         if code == EXIT_INTERRUPTED:
-            typer.echo("interrupted: finished work is kept; rerun the same command to resume", err=True)
+            typer.echo(interrupted_note, err=True)
     sys.exit(code or 0)

@@ -27,4 +27,5 @@ def main() -> None:
     from ._exit import run
 
     _register()
-    run(app)
+    # every output is written whole or not at all; a training run keeps its last finished epoch
+    run(app, "interrupted: no output was half-written; idenet train continues from its last epoch with --resume")

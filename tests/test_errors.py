@@ -64,3 +64,21 @@ def test_every_idenet_command_exits_by_the_table(args, code, tmp_path, monkeypat
     result = CliRunner().invoke(app, args)
     assert result.exit_code == code, result.output
     assert "Traceback" not in result.output
+
+
+def test_an_interrupt_exits_130_with_what_the_command_keeps(capsys, monkeypatch):
+    import typer
+    from idenet_cli._exit import TAG_INTERRUPTED, run
+
+    app = typer.Typer()
+
+    @app.command()
+    def slow() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("sys.argv", ["slow"])
+    for note in (TAG_INTERRUPTED, "interrupted: idenet train continues with --resume"):
+        with pytest.raises(SystemExit) as exit_info:
+            run(app, note)
+        assert exit_info.value.code == 130
+        assert capsys.readouterr().err.strip().splitlines()[-1] == note
