@@ -91,6 +91,8 @@ def evaluate(
         names = resolve_scenarios(cache, scenario)
         splits = [split] if baselines else list(dict.fromkeys(["train", split]))
         sets = {s: load_split(cache, names, s) for s in splits}
+    loaded = ", ".join(f"{len(samples):,} {s} pairs" for s, samples in sets.items())
+    typer.echo(f"scoring {loaded} of {len(names)} scenario(s) from {cache}", err=True)
     result = {"checkpoint": None if checkpoint is None else str(checkpoint), "scenarios": names, "split": split}
     if baselines:
         result["baselines"] = _baselines(sets[split], ckpt, cache, names, refit, seed)
@@ -110,6 +112,7 @@ def evaluate(
         result.update({"type_names": ckpt.type_names, "when_offset": ckpt.config.when_offset})
         preds = {}  # one pass of the network per split, shared by the metrics and the robustness checks
         for name, samples in sets.items():
+            typer.echo(f"running the network over the {len(samples):,} {name} pairs ...", err=True)
             preds[name] = predict(ckpt.model, samples)
             metrics = run_evaluation(ckpt.model, samples, seed=seed, preds=preds[name])
             metrics["type_shares_named"] = named_shares(metrics, ckpt.type_names)
