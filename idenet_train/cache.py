@@ -89,7 +89,8 @@ def cached_scenarios(cache: Path) -> list[str]:
 
 
 def resolve_scenarios(cache: Path, names: Sequence[str] | None) -> list[str]:
-    """Full scenario names for full or short names (``FT``); all cached scenarios when ``names`` is empty."""
+    """Full scenario names for full or short names (``FT``), each once, in the order given; all cached
+    scenarios when ``names`` is empty."""
     known = cached_scenarios(cache)
     if not names:
         return known
@@ -99,7 +100,7 @@ def resolve_scenarios(cache: Path, names: Sequence[str] | None) -> list[str]:
         if not match:
             raise DataError(f"scenario {name!r} is not in {cache}; cached: {', '.join(map(short_name, known))}")
         chosen.append(match[0])
-    return chosen
+    return list(dict.fromkeys(chosen))  # MA and DR_USA_Intersection_MA name one scenario, listed once
 
 
 def load_split(cache: Path, scenarios: Sequence[str], split: str, *, balanced: bool = False) -> Samples:

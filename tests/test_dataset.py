@@ -287,3 +287,11 @@ def test_a_damaged_cache_file_is_an_error_naming_it(tmp_path, damage):
         path.write_bytes({"truncated": data[: len(data) // 2], "empty": b"", "text": b"hi\n"}[damage])
     with pytest.raises(DataError, match=f"{path}: not a readable label cache file"):
         load_samples(out)
+
+
+def test_a_scenario_named_twice_is_loaded_once(tmp_path):
+    from idenet_train.cache import build_cache, resolve_scenarios
+
+    root, out = _fake_root(tmp_path), tmp_path / "cache"
+    build_cache(out, root, ["XX"])
+    assert resolve_scenarios(out, ["XX", "xx", "DR_USA_Roundabout_XX"]) == ["DR_USA_Roundabout_XX"]
