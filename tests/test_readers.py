@@ -11,11 +11,13 @@ import numpy as np
 import pytest
 
 from idenet_infer import Tagger, load_tracks, tracks_from_columns
+from idenet_infer.layout import find_root
 from idenet_infer.readers import Cases
 from idenet_infer.tracks import TrackFileError
 from tests import scenes
 
-AV2 = Path(__file__).resolve().parents[1].parent / "shared" / "argoverse2"
+#: Beside the INTERACTION root (``IDENET_DATA``'s or ../shared's), as the research data is laid out.
+AV2 = (find_root() or Path(__file__).resolve().parents[1].parent / "shared" / "interaction").parent / "argoverse2"
 AV2_SCENARIO = AV2 / "scenario_0a1e6f0a-1817-4a98-b02e-db8c9327d151.parquet"
 SIZE_COLUMNS = ("x", "y", "vx", "vy", "psi_rad", "length", "width")
 
