@@ -30,8 +30,7 @@ def check_writable(path: Path, option: str, suffixes: Sequence[str], *, make_fol
         raise ValueError(f"{option} {path}: the file name must end in {' or '.join(suffixes)}")
     parent = path.parent
     if make_folder:
-        while not parent.exists() and parent != parent.parent:
-            parent = parent.parent
+        parent = _nearest_existing(parent)
         if not parent.is_dir():
             raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
     if not parent.is_dir():
@@ -65,11 +64,16 @@ def check_folder_output(path: Path, option: str) -> None:
     a file there, or a file where one of its parents would go."""
     if path.exists() and not path.is_dir():
         raise ValueError(f"{option} {path}: is a file, not a folder")
-    parent = path.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
+    parent = _nearest_existing(path.parent)
     if not parent.is_dir():
         raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+
+
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest parent that exists: what a command making the missing folders would meet."""
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
 
 
 def parse_pairs(text: str, ids: Iterable[str] = (), option: str = "--pairs") -> list[tuple[str, str]]:

@@ -125,15 +125,13 @@ def _list(tracks: Tracks | Cases, options: TagOptions) -> None:
 
 def _tag_loaded(tagger: Tagger, tracks: Tracks | Cases, options: TagOptions) -> TagResults:
     from idenet_infer.errors import escaped
-    from idenet_infer.readers import Cases
 
     from ._options import parse_pairs
     from .tag_output import write_tables
 
     wanted = None
-    if options.pairs is not None:  # split each item where it names two of the recording's ids
-        parts = [part for _, part in tracks] if isinstance(tracks, Cases) else [tracks]
-        wanted = parse_pairs(options.pairs, {str(i) for part in parts for i in part.ids})
+    if options.pairs is not None:  # split each item where it names two of the recording's ids (every case's)
+        wanted = parse_pairs(options.pairs, {str(i) for i in tracks.ids})
     with _bar("tagging", "pairs") as bar:
         task = bar.add_task("tag", total=None)
         results = tagger.tag(

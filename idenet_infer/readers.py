@@ -197,10 +197,7 @@ def read_argoverse2(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
     except ImportError:
         raise TrackFileError(f"{path}: reading Parquet needs pyarrow: pip install 'idenet[parquet]'") from None
     wanted = ("track_id", "object_type", "timestep", "position_x", "position_y", "heading", "velocity_x", "velocity_y")
-    if path.stat().st_size > track_csv.MAX_FILE_BYTES:  # the limit of every track file, before reading
-        raise TrackFileError(
-            f"{path}: larger than the {track_csv.MAX_FILE_BYTES // 2**20} MiB a track file may hold (MAX_FILE_BYTES)"
-        )
+    track_csv.check_size(path)  # the limit of every track file, before reading
     try:
         table = pq.read_table(path)
     except Exception as err:  # pyarrow raises its own ArrowInvalid/OSError family for a foreign file

@@ -39,13 +39,18 @@ def _reason(err: Exception) -> str:
     return str(err)
 
 
+def check_size(path: Path, size: int | None = None) -> None:
+    """Refuse a track file over :data:`MAX_FILE_BYTES` (``size``: its contents' bytes, default the file's)."""
+    if (path.stat().st_size if size is None else size) > MAX_FILE_BYTES:
+        limit = MAX_FILE_BYTES // 2**20
+        raise TrackFileError(f"{path}: larger than the {limit} MiB a track file may hold (MAX_FILE_BYTES); split it")
+
+
 def _read_bytes(path: Path) -> bytes:
     """The file's text, refusing one over :data:`MAX_FILE_BYTES`: a plain file before reading it, a gzip
     file while decompressing (its ISIZE trailer is no guide: a truncated file ends in arbitrary bytes)."""
+    check_size(path)
     limit = MAX_FILE_BYTES
-    too_big = f"{path}: larger than the {limit // 2**20} MiB a track file may hold (MAX_FILE_BYTES); split it"
-    if path.stat().st_size > limit:
-        raise TrackFileError(too_big)
     try:
         if path.name.lower().endswith(".gz"):
             with gzip.open(path, "rb") as gz:
@@ -54,8 +59,7 @@ def _read_bytes(path: Path) -> bytes:
             data = path.read_bytes()
     except _UNREADABLE as err:
         raise TrackFileError(f"{path}: not a readable CSV track file ({_reason(err)})") from None
-    if len(data) > limit:
-        raise TrackFileError(too_big)
+    check_size(path, len(data))
     return data.removeprefix(b"\xef\xbb\xbf")  # a UTF-8 byte-order mark (spreadsheet exports)
 
 

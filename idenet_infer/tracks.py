@@ -360,11 +360,12 @@ def tracks_from_columns(
     frames_sorted = frame_id[order]
     same_track = rank_sorted[1:] == rank_sorted[:-1]
     step = np.diff(frames_sorted)
-    _check_frame_order(where, order, same_track, step, track_id, frame_id)
+    sorted_rows = _TrackOrder(order, same_track, step, track_id, frame_id)
+    _check_frame_order(where, sorted_rows)
     stride = _stride(step[same_track])
     if stride > 1 and ((frame_id - frame_id.min()) % stride).any():
         stride = 1  # tracks sampled at different phases: not one coarser recording
-    interval = _check_timestamps(where, order, same_track, step, track_id, frame_id, timestamp)
+    interval = _check_timestamps(where, sorted_rows, timestamp)
     origin = 0
     if stride > 1:  # sampled every stride-th frame: number the samples, remember the input's ids
         origin = int(frames_sorted.min())
@@ -408,14 +409,20 @@ def tracks_from_columns(
     return replace(tracks, warnings=tuple(found))
 
 
-def _check_frame_order(
-    source: _Where,
-    order: np.ndarray,
-    same_track: np.ndarray,
-    step: np.ndarray,
-    track_id: np.ndarray,
-    frame_id: np.ndarray,
-) -> None:
+@dataclass(frozen=True)
+class _TrackOrder:
+    """The rows sorted track by track (file order inside a track), as the frame and timestamp checks read
+    them; ``track_id`` and ``frame_id`` stay per input row, so a message names the input's row."""
+
+    order: np.ndarray  # [n] input row of each sorted row
+    same_track: np.ndarray  # [n - 1] sorted row k + 1 continues row k's track
+    step: np.ndarray  # [n - 1] frame_id step from sorted row k to k + 1
+    track_id: np.ndarray  # [n]
+    frame_id: np.ndarray  # [n]
+
+
+def _check_frame_order(source: _Where, rows: _TrackOrder) -> None:
+    order, same_track, step, track_id, frame_id = rows.order, rows.same_track, rows.step, rows.track_id, rows.frame_id
     dup = same_track & (step == 0)
     if dup.any():
         i = order[1:][np.argmax(dup)]
@@ -440,17 +447,10 @@ def _stride(steps: np.ndarray) -> int:
     return common if common > 1 and not (steps % common).any() else 1
 
 
-def _check_timestamps(
-    source: _Where,
-    order: np.ndarray,
-    same_track: np.ndarray,
-    step: np.ndarray,
-    track_id: np.ndarray,
-    frame_id: np.ndarray,
-    timestamp: np.ndarray,
-) -> float:
+def _check_timestamps(source: _Where, rows: _TrackOrder, timestamp: np.ndarray) -> float:
     """The frame interval (ms, whole where the clock is: 33.33... at 30 Hz, whose timestamps are rounded to
     the ms); refuses timestamps more than 1 ms off it, within a track or between tracks."""
+    order, same_track, track_id, frame_id = rows.order, rows.same_track, rows.track_id, rows.frame_id
     ts_sorted = timestamp[order]
     frames = frame_id[order]
     last = np.r_[~same_track, True]  # last row of each track
