@@ -4,11 +4,13 @@ calibrated without it.
 Run from the repository root::
 
     python tools/calibration_folds.py --checkpoint models/idenet.pt --data cache/labels [--isotonic-bins N]
+        [--train-every K]
 
 The model's whether logit on every validation pair and on every third training recording. For each
 validation recording, the finalize step's calibration (Platt scaling, then the isotonic map:
 ``evaluate.fit_whether_calibration``) is fitted without it: on the other validation
-recordings, on those plus the training third, or on the training third alone; its pairs are then
+recordings, on those plus the training third, or on the training third alone (``--train-every K``: every
+K-th training recording instead of every third, 1 for all of them); its pairs are then
 calibrated by that fit. Pooled over all validation pairs, each calibrated by a map that never saw its
 recording, and beside the in-sample fit on all of them (what finalize does): ECE, the largest gap between
 a bin's mean probability and its positive rate, and every bin more than 0.05 off, over bins of at least
@@ -91,9 +93,15 @@ def main(argv: list[str] | None = None) -> int:
         "--isotonic-bins", type=int, default=ISOTONIC_BIN_PAIRS, help="pairs per isotonic bin; 0: Platt alone"
     )
     parser.add_argument("--no-train", action="store_true", help="leave out the rows that read the training third")
+    parser.add_argument(
+        "--train-every", type=int, default=3, help="read every K-th training recording (1: all of them)"
+    )
     args = parser.parse_args(argv)
     if args.isotonic_bins < 0:
         print(f"error: --isotonic-bins {args.isotonic_bins}: give 0 (Platt alone) or more pairs", file=sys.stderr)
+        return 1
+    if args.train_every < 1:
+        print(f"error: --train-every {args.train_every}: give 1 (every training recording) or more", file=sys.stderr)
         return 1
     try:
         cache = resolve_cache(args.data)
@@ -106,9 +114,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {args.checkpoint}: no such checkpoint", file=sys.stderr)
         return 1
     recording = np.char.add(np.char.add(val.scenario.astype(str), "/"), val.recording.astype(str))
-    third = set(sorted(set(zip(train.scenario, train.recording, strict=True)))[::3])
+    third = set(sorted(set(zip(train.scenario, train.recording, strict=True)))[:: args.train_every])
     train = train.subset(np.flatnonzero([r in third for r in zip(train.scenario, train.recording, strict=True)]))
     reads = "" if args.no_train else f", {len(train)} training pairs of {len(third)} recordings"
+    share = "training third" if args.train_every == 3 else f"training recordings (every {args.train_every})"
     print(f"logits: {len(val)} validation pairs of {len(set(recording))} recordings{reads}", file=sys.stderr)
     bins = args.isotonic_bins
     val_part = (logits(args.checkpoint, val), val.whether)
@@ -118,8 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     if not args.no_train:
         train_part = (logits(args.checkpoint, train), train.whether)
-        rows["the other validation recordings + training third"] = cross_fitted(val_part, recording, [train_part], bins)
-        rows["training third"] = fit([train_part], bins)(val_part[0])
+        rows[f"the other validation recordings + {share}"] = cross_fitted(val_part, recording, [train_part], bins)
+        rows[share] = fit([train_part], bins)(val_part[0])
     gap = f"largest gap (bins >= {args.min_bin} pairs)"
     print(f"| each validation recording calibrated on | ECE | {gap} | bins > 0.05 off (p, rate, pairs) |")
     print("|---|---|---|---|")
