@@ -406,6 +406,7 @@ def test_calibration_folds_tool_calibrates_each_recording_by_a_fit_without_it():
     assert score(np.full(10, 0.5), np.ones(10, np.int64), 100)["largest_gap"] is None  # no bin large enough
     assert main(["--data", "nowhere"]) == 1
     assert main(["--isotonic-bins", "-1"]) == 1
+    assert main(["--train-every", "0"]) == 1
 
 
 def test_whether_calibration_with_no_isotonic_bins_is_platt_scaling_alone():
