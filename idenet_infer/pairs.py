@@ -86,7 +86,8 @@ def pairs_by_ids(tracks: Tracks, wanted: list[tuple[str, str]], min_overlap_fram
 
     Args:
         tracks: the recording.
-        wanted: ``(track_id_1, track_id_2)`` tuples, as the ids read from the file (strings).
+        wanted: ``(track_id_1, track_id_2)`` tuples, as ``tracks.ids`` holds them (strings from a file;
+            integers from a table with integer ids; :meth:`Tagger.tag` converts between the two).
         min_overlap_frames: the least common frames a named pair must share.
 
     Returns:

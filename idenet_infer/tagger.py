@@ -345,7 +345,8 @@ def tag_pairs(
     Raises:
         TrackFileError: ``tracks`` is a path to a malformed track file.
         ModelError: the model cannot be read or is not an IDE-Net graph this SDK can run.
-        IdenetError: a bad option value, or a ``pairs`` entry naming an unknown track.
+        IdenetError: a bad option value, or ``pairs`` of which no pair can be tagged (the others go to
+            ``.skipped``).
 
     Example:
         >>> results = tag_pairs("vehicle_tracks_000.csv.gz")  # doctest: +SKIP

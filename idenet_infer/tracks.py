@@ -25,11 +25,15 @@ import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from idenet_infer.columns import table_columns
 from idenet_infer.errors import IdenetError
+
+if TYPE_CHECKING:
+    from idenet_infer.readers import Cases
 
 REQUIRED_COLUMNS = ("track_id", "frame_id", "timestamp_ms", "x", "y", "vx", "vy")
 OPTIONAL_COLUMNS = ("agent_type", "psi_rad", "length", "width")
@@ -176,7 +180,7 @@ def _warn(found: list[str], message: str) -> None:
     warnings.warn(message, TrackWarning, stacklevel=3)
 
 
-def load_tracks(path: str | os.PathLike, *, agent_types: Iterable[str] = ()) -> Tracks:
+def load_tracks(path: str | os.PathLike, *, agent_types: Iterable[str] = ()) -> Tracks | Cases:
     """Read one recording: an INTERACTION track file here, any other known layout through
     :func:`idenet_infer.readers.read_recording`.
 
@@ -188,11 +192,17 @@ def load_tracks(path: str | os.PathLike, *, agent_types: Iterable[str] = ()) -> 
         :class:`Tracks`; an INTERACTION v1.2 case file gives :class:`idenet_infer.readers.Cases`.
 
     Raises:
-        TrackFileError: anything that is not a well-formed track file, naming row and column.
+        TrackFileError: anything that is not a well-formed track file, naming row and column; a table
+            instead of a path (:func:`tracks_from_columns` reads tables).
 
     Example:
         >>> tracks = load_tracks("vehicle_tracks_000.csv.gz")  # doctest: +SKIP
     """
+    if not isinstance(path, str | os.PathLike):
+        raise TrackFileError(
+            f"load_tracks reads a track file, not a {type(path).__name__}: pass a table to tag_pairs or "
+            "tracks_from_columns"
+        )
     path = Path(path)
     if not path.is_file():
         raise TrackFileError(f"{path}: no such file")

@@ -153,6 +153,12 @@ def test_ragged_row_and_missing_file_and_corrupt_gzip_are_rejected(tmp_path, sce
         load_tracks(tmp_path / "bad.csv.gz")
 
 
+def test_load_tracks_given_a_table_says_which_function_reads_tables(scene):
+    with pytest.raises(TrackFileError, match="reads a track file, not a dict: pass a table to tag_pairs"):
+        load_tracks(scene)
+    assert len(tracks_from_columns(scene)) == 272
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     n_tracks=st.integers(1, 4),
