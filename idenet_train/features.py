@@ -19,6 +19,7 @@ import math
 from typing import TYPE_CHECKING
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from idenet_train.labels import LabelConfig
@@ -127,26 +128,26 @@ def path_features(
     if cfg.conflict_radius_m is None:
         if width is None:
             raise ValueError("conflict_radius_m=None reads the cars' widths: pass width")
-        radius = (0.5 * width.sum(dim=-1)).view(B, 1, 1)
+        radius = (0.5 * width.sum(dim=-1))[:, None, None]
     else:
         radius = torch.full((B, 1, 1), cfg.conflict_radius_m, dtype=pos.dtype, device=pos.device)
     invalid = (~mask).to(pos.dtype) * _EXCLUDED
     step = (pos[:, 1:] - pos[:, :-1]).norm(dim=-1)
-    arc = torch.cat([torch.zeros_like(step[:, :1]), step], dim=1).cumsum(dim=1)  # [B,T,2]
+    arc = F.pad(step, (0, 0, 1, 0)).cumsum(dim=1)  # [B,T,2]: 0 at the first step
     # [B,t,u]: car 0 at t to car 1 at u, reduced block by block (_pair_reductions)
     reduce = _scripted_pair_reductions() if torch.jit.is_tracing() else _pair_reductions
-    gap2, cost, index = reduce(pos[..., 0], pos[..., 1], invalid, arc, radius.view(B, 1).square(), _PAIR_BLOCK_ELEMENTS)
+    gap2, cost, index = reduce(pos[..., 0], pos[..., 1], invalid, arc, radius[:, :, 0].square(), _PAIR_BLOCK_ELEMENTS)
     gap = gap2.sqrt()  # [B,T,2]: each car to the other's path
     t = torch.arange(T, device=pos.device)
     togo = (_next_meeting_arc(arc, (gap < radius) & mask.unsqueeze(-1)) - arc).clamp(max=horizon)
-    found = (cost < _EXCLUDED).view(B, 1, 1)
-    point = pos.gather(1, index.view(B, 1, 2, 1).expand(B, 1, 2, 2))  # [B,1,2,2]
-    to_point = torch.where(found, (pos - point).norm(dim=-1).clamp(max=horizon), torch.full_like(togo, horizon))
-    passed = (found & (t.view(1, T, 1) >= index.unsqueeze(1))).to(pos.dtype)
+    found = (cost < _EXCLUDED)[:, None, None]
+    point = pos.gather(1, index[:, None, :, None].expand(-1, -1, -1, 2))  # [B,1,2,2]
+    to_point = torch.where(found, (pos - point).norm(dim=-1).clamp(max=horizon), horizon)
+    passed = (found & (t[None, :, None] >= index.unsqueeze(1))).to(pos.dtype)
     way = (arc.gather(1, index.unsqueeze(1)) - arc).clamp(min=0)  # [B,T,2] arc length to the point
     speed = vel.norm(dim=-1).clamp(min=_MIN_SPEED)
     time_to_point = way / speed
-    ttc = torch.where(found, time_to_point.clamp(max=cfg.path_horizon_s), torch.full_like(way, cfg.path_horizon_s))
+    ttc = torch.where(found, time_to_point.clamp(max=cfg.path_horizon_s), cfg.path_horizon_s)
     own = torch.stack(
         [togo / horizon, gap.clamp(max=horizon) / horizon, to_point / horizon, passed, ttc / cfg.path_horizon_s],
         dim=-1,
@@ -154,9 +155,9 @@ def path_features(
     features = [own, own.flip(2)]
     if cfg.window_features:
         # the rule's following test: a car whose first position lies on the other's path follows it
-        crossing = found.view(B, 1) & (gap[:, 0] >= radius.view(B, 1)).all(dim=-1, keepdim=True)
+        crossing = found[:, :, 0] & (gap[:, 0].amin(dim=-1, keepdim=True) >= radius[:, :, 0])
         pair = ttc_window(to_point, passed, time_to_point, speed, mask, crossing, cfg, rule)  # [B,T,2]
-        features.append(pair.unsqueeze(2).expand(B, T, 2, WINDOW_FEATURES))
+        features.append(pair.unsqueeze(2).expand(-1, -1, 2, -1))
     return torch.cat(features, dim=-1)
 
 
@@ -249,18 +250,18 @@ def ttc_window(
     reached it (else the last valid step). The distances and times are the labelling rule's (``rule``).
     """
     T = mask.shape[1]
-    t = torch.arange(T, device=mask.device).view(1, T)
+    t = torch.arange(T, device=mask.device)[None]
     dtype = time_to_point.dtype
     valid = mask.to(dtype)
     reached = passed.amax(dim=-1) * valid  # [B,T]
     last = (mask.sum(dim=1, keepdim=True) - 1).clamp(min=0)
     end = torch.where(reached.amax(dim=1, keepdim=True) > 0, reached.argmax(dim=1, keepdim=True), last)
     before = (crossing & mask & (t < end)).to(dtype)
-    near = (to_point <= rule.near_m).all(dim=-1).to(dtype) * before
+    near = (to_point.amax(dim=-1) <= rule.near_m).to(dtype) * before
     # off the exact threshold by a millisecond: grid-aligned scenes hit 8 s exactly, and which side of it a
     # quotient lands on would otherwise depend on the engine's last bit (torch and onnxruntime differ)
-    soon = (time_to_point <= rule.ttc_negative_s + 1e-3).all(dim=-1).to(dtype) * before
-    slow = (speed <= _MIN_SPEED).any(dim=-1).to(dtype)  # a standing car never arrives: no interval
+    soon = (time_to_point.amax(dim=-1) <= rule.ttc_negative_s + 1e-3).to(dtype) * before
+    slow = (speed.amin(dim=-1) <= _MIN_SPEED).to(dtype)  # a standing car never arrives: no interval
     interval = (time_to_point[..., 0] - time_to_point[..., 1]).abs() + slow * _EXCLUDED
     acute = (interval + (1 - before) * _EXCLUDED).argmin(dim=1, keepdim=True)
     fallback = torch.where(before.amax(dim=1, keepdim=True) > 0, acute, end)
@@ -268,13 +269,15 @@ def ttc_window(
     start = torch.where(near.amax(dim=1, keepdim=True) > 0, near.argmax(dim=1, keepdim=True), fallback)
     window = (crossing & mask & (t >= start) & (t <= end)).to(dtype)
     horizon = cfg.path_horizon_s
-    interval = torch.where(before > 0, interval.clamp(max=horizon), torch.full_like(interval, horizon)) / horizon
+    interval = torch.where(before > 0, interval.clamp(max=horizon), horizon) / horizon
     return torch.stack([interval, window], dim=-1)
 
 
-def _run_sum(value: Tensor, run: Tensor, T: int) -> Tensor:
-    """For [N,T] ``value`` and run ids ``run`` (0 outside any run), each step's sum of ``value`` over its run."""
-    total = torch.zeros(run.shape[0], T + 1, dtype=value.dtype, device=value.device).scatter_add(1, run, value)
+def _run_sum(value: Tensor, run: Tensor) -> Tensor:
+    """For ``value`` [B,T,2] and run ids ``run`` along the time axis (0 outside any run), each step's sum of
+    ``value`` over its run."""
+    B, T, A = run.shape
+    total = torch.zeros(B, T + 1, A, dtype=value.dtype, device=value.device).scatter_add(1, run, value)
     return total.gather(1, run) * (run > 0).to(value.dtype)
 
 
@@ -296,7 +299,6 @@ def stop_features(
 
     Reflection-, rotation- and translation-invariant; O(T) per pair (run lengths by scatter-add).
     """
-    B, T = mask.shape
     valid = mask.unsqueeze(-1)  # [B,T,1]
     standing = (vel.norm(dim=-1) < rule.stop_speed_mps) & valid  # [B,T,2]
     rel = pos.flip(2) - pos
@@ -308,18 +310,14 @@ def stop_features(
     db = (left.abs() - half).clamp(min=0)
     box_distance = (da.square() + db.square()).sqrt().clamp(max=rule.near_m) / rule.near_m
     # standstill runs per agent: ids 1, 2, ... on standing steps, 0 elsewhere
-    flat = standing.permute(0, 2, 1).reshape(B * 2, T)
-    previous = torch.cat([torch.zeros_like(flat[:, :1]), flat[:, :-1]], dim=1)
-    run = torch.cumsum((flat & ~previous).long(), dim=1) * flat.long()
-    steps = _run_sum(flat.to(pos.dtype), run, T)
-    seen = _run_sum(in_box.permute(0, 2, 1).reshape(B * 2, T).to(pos.dtype), run, T)
+    still = standing.long()
+    begins = (still - F.pad(still[:, :-1], (0, 0, 1, 0))).clamp(min=0)  # 1 where a standstill begins
+    run = begins.cumsum(dim=1) * still
+    steps = _run_sum(standing.to(pos.dtype), run)
+    seen = _run_sum(in_box.to(pos.dtype), run)
     waited = ((steps * STEP_S > rule.stop_positive_s) & (seen > 0)).to(pos.dtype)
     standstill = (steps * STEP_S).clamp(max=horizon_s) / horizon_s
-
-    def per_agent(values: Tensor) -> Tensor:  # [B*2,T] -> [B,T,2]
-        return values.view(B, 2, T).permute(0, 2, 1)
-
-    features = [standing.to(pos.dtype), per_agent(standstill), in_box.to(pos.dtype), box_distance, per_agent(waited)]
+    features = [standing.to(pos.dtype), standstill, in_box.to(pos.dtype), box_distance, waited]
     return torch.stack(features, dim=-1)
 
 
@@ -344,18 +342,18 @@ def kinematic_signature(pos: Tensor, vel: Tensor, mask: Tensor) -> Tensor:
     """
     B, T = mask.shape
     length = mask.sum(dim=1, keepdim=True).clamp(min=1)  # [B,1]
-    t = torch.arange(T, device=pos.device).view(1, T)
+    t = torch.arange(T, device=pos.device)[None]
     ahead = torch.minimum(t + _DIFF_STEPS, length - 1)
-    behind = (t - _DIFF_STEPS).clamp(min=0).expand(B, T)
+    behind = (t - _DIFF_STEPS).clamp(min=0).expand(B, -1)
     dt = ((ahead - behind).clamp(min=1) * STEP_S).to(pos.dtype).unsqueeze(-1)  # [B,T,1]
     speed = vel.norm(dim=-1)  # [B,T,2]
     accel = (
-        speed.gather(1, ahead.unsqueeze(-1).expand(B, T, 2)) - speed.gather(1, behind.unsqueeze(-1).expand(B, T, 2))
+        speed.gather(1, ahead.unsqueeze(-1).expand(-1, -1, 2)) - speed.gather(1, behind.unsqueeze(-1).expand(-1, -1, 2))
     ) / dt
     rel = pos[:, :, 1] - pos[:, :, 0]
     rel_vel = vel[:, :, 1] - vel[:, :, 0]
     closing = -(rel * rel_vel).sum(dim=-1) / rel.norm(dim=-1).clamp(min=0.1)  # [B,T]
-    slow = (speed[..., 1] < speed[..., 0]).long().view(B, T, 1)  # index of the slower car
+    slow = (speed[..., 1] < speed[..., 0]).long().unsqueeze(-1)  # [B,T,1]: index of the slower car
     order = torch.cat([slow, 1 - slow], dim=-1)  # [B,T,2]: slower, faster
     features = [
         speed.gather(2, order) / _SPEED_UNIT,

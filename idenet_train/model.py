@@ -227,9 +227,9 @@ class Attention(nn.Module):
         self.dropout = cfg.dropout
 
     def forward(self, x: Tensor, allowed: Tensor | None = None) -> Tensor:
-        N, L, H = x.shape
-        if L == 2 and allowed is None:
+        if x.shape[-2] == 2 and allowed is None:
             return self.out(self._two_tokens(x))
+        N, L, H = x.shape
         q, k, v = self.qkv(x).view(N, L, 3, self.heads, H // self.heads).permute(2, 0, 3, 1, 4)
         mask = None if allowed is None else allowed.unsqueeze(1)
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=self.dropout if self.training else 0)
@@ -239,20 +239,23 @@ class Attention(nn.Module):
         """The attention of two tokens (the two agents): a softmax over two keys is the sigmoid of the score
         difference, ``y = v_1 + sigmoid((q.k_0 - q.k_1) / sqrt(d)) (v_0 - v_1)``; no [2, 2] score matrices.
 
-        Heads stay side by side on the last axis: one matmul with a block of 1/sqrt(d) per head sums each
-        head's products and spreads the score over that head's lanes, so every broadcast is over tokens.
+        Heads stay side by side on the last axis: one matmul with a 0/1 block per head sums each head's
+        products and spreads the sum over that head's lanes (then the 1/sqrt(d), which onnxruntime folds into
+        the matmul), so every broadcast is over tokens. ``x`` is [..., 2, H] (any leading axes: the spatial
+        block passes [B, T, 2, H] without a reshape), and the sizes are the module's, not read from ``x``, so
+        the export holds the block as a constant.
         """
-        H = x.shape[-1]
+        H = self.qkv.in_features
         d = H // self.heads
-        q, k, v = self.qkv(x).split(H, dim=-1)  # [N, 2, H] each, heads side by side
+        q, k, v = self.qkv(x).split(H, dim=-1)  # [..., 2, H] each, heads side by side
         lane = torch.arange(H, device=x.device) // d
-        per_head = (lane.unsqueeze(0) == lane.unsqueeze(1)).to(x.dtype) / math.sqrt(d)  # [H, H]
-        w0 = torch.sigmoid((q * (k[:, :1] - k[:, 1:])) @ per_head)  # [N, 2, H]: each query's weight on key 0
+        same_head = (lane.unsqueeze(0) == lane.unsqueeze(1)).to(x.dtype)  # [H, H]
+        k0, k1, v0, v1 = k[..., :1, :], k[..., 1:, :], v[..., :1, :], v[..., 1:, :]
+        w0 = torch.sigmoid((q * (k0 - k1)) @ same_head / math.sqrt(d))  # [..., 2, H]: each query's weight on key 0
         if self.training and self.dropout > 0:  # as attention dropout: each (query, head, key) weight, all lanes
-            N = x.shape[0]
-            keep = F.dropout(x.new_ones(2, N, 2, self.heads), self.dropout).repeat_interleave(d, dim=-1)
-            return keep[0] * w0 * v[:, :1] + keep[1] * (1 - w0) * v[:, 1:]
-        return v[:, 1:] + w0 * (v[:, :1] - v[:, 1:])
+            keep = F.dropout(x.new_ones(2, *x.shape[:-1], self.heads), self.dropout).repeat_interleave(d, dim=-1)
+            return keep[0] * w0 * v0 + keep[1] * (1 - w0) * v1
+        return v1 + w0 * (v0 - v1)
 
 
 class TransformerLayer(nn.Module):
@@ -304,15 +307,18 @@ class TemporalLSTM(nn.Module):
 
     def forward(self, z: Tensor, lengths: Tensor) -> Tensor:
         B, T, A, H = z.shape
-        seq = self.ln(z).permute(0, 2, 1, 3).reshape(B * A, T, H)
+        normed = self.ln(z)
+        seq = normed.permute(0, 2, 1, 3).reshape(B * A, T, H)  # sequence b * A + a: agent a of pair b
         out, _ = self.forward_lstm(seq)
         if self.backward_lstm is not None:
             agent_lengths = lengths.repeat_interleave(A)
             back, _ = self.backward_lstm(reverse_valid(seq, agent_lengths))
             out = torch.cat([out, reverse_valid(back, agent_lengths)], dim=-1)
-            if torch.onnx.is_in_onnx_export() and self.forward_lstm.hidden_size == self.backward_lstm.hidden_size:
-                out = OnnxBidirectionalLSTM.apply(out, seq, agent_lengths, *onnx_lstm_weights(self))
-        return z + out.view(B, A, T, H).permute(0, 2, 1, 3)
+        out = out.view(B, A, T, H).permute(0, 2, 1, 3)  # [B, T, A, H]
+        exporting = torch.onnx.is_in_onnx_export() and self.backward_lstm is not None
+        if exporting and self.forward_lstm.hidden_size == self.backward_lstm.hidden_size:
+            out = OnnxBidirectionalLSTM.apply(out, normed, lengths, *onnx_lstm_weights(self))
+        return z + out
 
 
 def onnx_lstm_weights(temporal: TemporalLSTM) -> tuple[Tensor, Tensor, Tensor]:
@@ -337,29 +343,38 @@ class OnnxBidirectionalLSTM(torch.autograd.Function):
     from each sequence's last valid step, exactly as :func:`reverse_valid` around a forward LSTM does. In
     torch it returns ``out``, the two directions computed as above; in the graph the node replaces them and
     the reversals (one LSTM call instead of two, no gathers: about 6 % of the network, outputs identical;
-    docs/BENCHMARKS.md)."""
+    docs/BENCHMARKS.md). The node reads the normed input [B, T, A, H] and writes [B, T, A, H] itself, with
+    the sequences in the same order (b * A + a), so the graph keeps no reshapes of the batch around it."""
 
     @staticmethod
-    def forward(ctx, out: Tensor, seq: Tensor, lengths: Tensor, w: Tensor, r: Tensor, b: Tensor) -> Tensor:
+    def forward(ctx, out: Tensor, normed: Tensor, lengths: Tensor, w: Tensor, r: Tensor, b: Tensor) -> Tensor:
         return out
 
     @staticmethod
-    def symbolic(g, out, seq, lengths, w, r, b):  # torch.onnx builds the node through g
-        hidden = w.type().sizes()[1] // 4
-        x = g.op("Transpose", seq, perm_i=[1, 0, 2])  # [T, N, in]: ONNX LSTMs are time-major
+    def symbolic(g, out, normed, lengths, w, r, b):  # torch.onnx builds the node through g
+        agents = 2  # a sample is a pair
+        hidden, inputs = w.type().sizes()[1] // 4, w.type().sizes()[2]
+
+        def const(*values: int):
+            return g.op("Constant", value_t=torch.tensor(values, dtype=torch.long))
+
+        x = g.op("Transpose", normed, perm_i=[1, 0, 2, 3])  # [T, B, A, in]: ONNX LSTMs are time-major
+        x = g.op("Reshape", x, const(0, -1, inputs))  # [T, B * A, in]
+        per_agent = g.op("Expand", g.op("Unsqueeze", lengths, const(1)), const(1, agents))  # [B, A]
         y, _, _ = g.op(
             "LSTM",
             x,
             w,
             r,
             b,
-            g.op("Cast", lengths, to_i=6),
+            g.op("Cast", g.op("Reshape", per_agent, const(-1)), to_i=6),
             direction_s="bidirectional",
             hidden_size_i=hidden,
             outputs=3,
         )
-        y = g.op("Transpose", y, perm_i=[2, 0, 1, 3])  # [T, 2, N, h] -> [N, T, 2, h]
-        return g.op("Reshape", y, g.op("Constant", value_t=torch.tensor([0, 0, -1])))  # [N, T, 2h]
+        y = g.op("Reshape", y, const(0, 0, -1, agents, hidden))  # [T, 2, B * A, h] -> [T, 2, B, A, h]
+        y = g.op("Transpose", y, perm_i=[2, 0, 3, 1, 4])  # [B, T, A, 2, h]
+        return g.op("Reshape", y, const(0, 0, 0, -1))  # [B, T, A, 2h]
 
 
 class SpatialTransformer(nn.Module):
@@ -370,8 +385,7 @@ class SpatialTransformer(nn.Module):
         self.layer = TransformerLayer(cfg)
 
     def forward(self, z: Tensor) -> Tensor:
-        B, T, A, H = z.shape
-        return self.layer(z.reshape(B * T, A, H)).view(B, T, A, H)
+        return self.layer(z)  # [B, T, 2, H]: every step's two agents are the attention's tokens
 
 
 class STBlock(nn.Module):

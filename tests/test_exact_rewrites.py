@@ -108,6 +108,18 @@ def test_two_token_attention_is_the_softmax_attention(training: bool):
     assert (attention(x) - softmax).abs().max().item() < 1e-5
 
 
+@pytest.mark.parametrize("training", [False, True])
+def test_two_token_attention_over_every_step_at_once_is_each_step_alone_bit_for_bit(training: bool):
+    """The spatial block hands [B, T, 2, H] to the attention without a reshape (fewer graph nodes); the
+    result, and in training the dropout draws, are those of the [B * T, 2, H] form."""
+    attention = Attention(ModelConfig(hidden=32, heads=4, dropout=0.3)).train(training)
+    x = torch.randn(5, 7, 2, 32, generator=torch.Generator().manual_seed(1)) * 3
+    torch.manual_seed(2)
+    steps = attention(x.reshape(35, 2, 32)).view(5, 7, 2, 32)
+    torch.manual_seed(2)
+    assert torch.equal(attention(x), steps)
+
+
 def test_two_token_attention_drops_each_heads_weight_on_a_key_as_a_whole_in_training():
     torch.manual_seed(0)
     attention = Attention(ModelConfig(hidden=32, heads=4, dropout=0.5)).train()
