@@ -55,6 +55,9 @@ def to_onnx(ckpt: Checkpoint, quantization: str = "none") -> onnx.ModelProto:
         # state (zeros, sized from the input at run time); parity at several batch sizes checks both.
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size other than 1")
+        # The pad of the first arc length exports its pads through a reversing slice, which the exporter's
+        # constant folding leaves to onnxruntime (which folds it when it loads the graph).
+        warnings.filterwarnings("ignore", message="Constant folding - Only steps=1 can be constant folded")
         # The TorchScript exporter is deprecated in favour of torch.export, but it is the one whose LSTM
         # export with dynamic batch/time axes this project has verified (parity at every export).
         warnings.simplefilter("ignore", DeprecationWarning)

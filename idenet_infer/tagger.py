@@ -44,7 +44,8 @@ DEFAULT_BATCH_SIZE = 64
 DEFAULT_MAX_BATCH_STEPS = 4096
 #: The most threads one session may use (onnxruntime takes a 32-bit count; no machine here has more cores).
 MAX_THREADS = 1024
-#: The graph reshapes over time, which fails for a one-step batch: batches are padded (masked) to this.
+#: Exports before 75e6333 fail on a one-step batch (the first arc length was a slice of an empty step axis):
+#: batches are padded (masked) to this, so that every model file this SDK can load runs one-step pairs.
 _MIN_BATCH_STEPS = 2
 
 TracksLike = Tracks | Cases | Mapping[str, object] | str | os.PathLike

@@ -217,7 +217,8 @@ def piecewise_linear(x: Tensor, knots: Tensor, values: Tensor) -> Tensor:
 
 
 class Attention(nn.Module):
-    """Multi-head self-attention over the token axis of [N, L, H]; ``allowed`` [N or 1, L, L] masks keys."""
+    """Multi-head self-attention over the token axis of [N, L, H]; ``allowed`` [N or 1, L, L] masks keys.
+    Two tokens without a mask (the two agents) take any leading axes, [..., 2, H] (:meth:`_two_tokens`)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -344,7 +345,8 @@ class OnnxBidirectionalLSTM(torch.autograd.Function):
     torch it returns ``out``, the two directions computed as above; in the graph the node replaces them and
     the reversals (one LSTM call instead of two, no gathers: about 6 % of the network, outputs identical;
     docs/BENCHMARKS.md). The node reads the normed input [B, T, A, H] and writes [B, T, A, H] itself, with
-    the sequences in the same order (b * A + a), so the graph keeps no reshapes of the batch around it."""
+    the sequences in the same order (b * A + a): the transposes and reshapes around it have constant
+    shapes, none computed from the batch's size."""
 
     @staticmethod
     def forward(ctx, out: Tensor, normed: Tensor, lengths: Tensor, w: Tensor, r: Tensor, b: Tensor) -> Tensor:

@@ -182,6 +182,18 @@ def test_int8_export_is_quantised_loads_in_the_sdk_and_reports_agreement(tmp_pat
     assert 0.0 <= agree.whether <= 1.0
 
 
+def test_a_one_step_batch_runs_and_gives_what_the_same_pair_padded_gives(exported: tuple[Path, Path]) -> None:
+    """The first arc length is a pad, not a slice of the (empty) step axis, so T = 1 runs; the SDK still pads
+    to two steps for older model files."""
+    tagger = Tagger(exported[1])
+    raw, _ = random_batch(np.random.default_rng(3), 3, 1)
+    alone = tagger.run(raw, np.ones((3, 1), dtype=bool))
+    padded = tagger.run(np.repeat(raw, 2, axis=1), np.array([[True, False]] * 3))
+    assert alone[0].shape == (3,) and alone[1].shape == (3, 1)
+    for one, two in zip(alone, padded, strict=True):
+        np.testing.assert_allclose(one, two[:, :1] if one.ndim > 1 else two, atol=1e-6)
+
+
 def test_agreement_of_a_tagging_with_itself_is_perfect(exported: tuple[Path, Path], scene_file: Path) -> None:
     results = Tagger(exported[1]).tag(scene_file)
     same = agreement([results], [results])
