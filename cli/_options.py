@@ -34,7 +34,7 @@ def check_writable(path: Path, option: str, suffixes: Sequence[str], *, make_fol
         if not parent.is_dir():
             raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
     if not parent.is_dir():
-        raise ValueError(f"{option} {path}: folder {parent} does not exist")
+        raise ValueError(f"{option} {path}: {why_not_a_folder(parent)}")
     if not os.access(parent, os.W_OK):
         raise ValueError(f"{option} {path}: folder {parent} is not writable")
 
@@ -67,6 +67,11 @@ def check_folder_output(path: Path, option: str) -> None:
     parent = _nearest_existing(path.parent)
     if not parent.is_dir():
         raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+
+
+def why_not_a_folder(path: Path) -> str:
+    """Why ``path`` cannot hold an output: a file stands there, or nothing does."""
+    return f"{path} is a file, not a folder" if path.exists() else f"folder {path} does not exist"
 
 
 def _nearest_existing(path: Path) -> Path:

@@ -33,6 +33,18 @@ def say(text: str, *, err: bool = True) -> None:
     typer.echo(printable(text), err=err)
 
 
+#: The width of tables written to a file or a pipe: rich would otherwise cut their cells at 80 columns.
+REPORT_WIDTH = 1000
+
+
+def report_console() -> Console:
+    """A console for tables on stdout: the terminal's width there, else :data:`REPORT_WIDTH`, so that a
+    redirected report keeps every number whole (a progress bar belongs on ``console(stderr=True)``)."""
+    from rich.console import Console
+
+    return Console(highlight=False, width=None if sys.stdout.isatty() else REPORT_WIDTH)
+
+
 @functools.cache
 def console(stderr: bool) -> Console:
     """The rich console of stdout or stderr (the progress bar, the summary table); it resolves the stream at

@@ -77,9 +77,17 @@ def type_check(
     checkpoint: Annotated[Path, typer.Argument(help="IDE-Net checkpoint (.pt).")],
     data: CacheOption = DEFAULT_CACHE,
     max_pairs: Annotated[
-        int, typer.Option("--max-pairs", min=10, help="Pairs per split for robustness and shares (seeded subsample).")
+        int,
+        typer.Option(
+            "--max-pairs",
+            min=10,
+            help="Test pairs of the robustness and trajectory checks (seeded subsample); names and type shares "
+            "read every pair.",
+        ),
     ] = 3000,
-    noise_m: Annotated[float, typer.Option("--noise-m", min=0.0, help="Position noise (m) of the noise test.")] = 0.1,
+    noise_m: Annotated[
+        float, typer.Option("--noise-m", min=0.0, max=100.0, help="Position noise (m) of the noise test, 0 to 100.")
+    ] = 0.1,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the subsampling, rotations and noise.")] = 0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the report as JSON.")] = None,
     scenario: Annotated[

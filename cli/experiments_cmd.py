@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from ._exit import user_errors
-from ._options import DEFAULT_CACHE, CacheOption, check_folder_output, check_report
+from ._options import DEFAULT_CACHE, CacheOption, check_folder_output, check_report, check_writable
 
 DEFAULT_OUT = Path("docs/RESULTS.md")
 DEFAULT_WORK = Path("runs/experiments")
@@ -51,16 +51,18 @@ def experiments(
     with user_errors():
         cache = resolve_cache(data)
         check_report(out, "--out")  # before hours of runs
+        check_writable(out.with_suffix(".json"), "--out", (".json",))  # the numbers are written beside it
         check_folder_output(work, "--work")
     command = "idenet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    results = run_experiments(
-        cache,
-        out,
-        Budget(epochs, max_train, max_val, max_test, seed),
-        command,
-        work,
-        log=lambda msg: typer.echo(msg, err=True),
-    )
+    with user_errors():
+        results = run_experiments(
+            cache,
+            out,
+            Budget(epochs, max_train, max_val, max_test, seed),
+            command,
+            work,
+            log=lambda msg: typer.echo(msg, err=True),
+        )
     typer.echo(f"{len(results['runs'])} runs in {results['wall_seconds'] / 60:.1f} min -> {out}")
 
 

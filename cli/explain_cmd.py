@@ -41,15 +41,19 @@ def explain(
     from idenet_train.maps import MapError, load_map
 
     from ._exit import fail
-    from ._options import parse_pairs
+    from ._options import check_writable, parse_pairs
 
     try:
         if len(parse_pairs(pair, option="--pair")) != 1:
             raise ValueError(f"--pair {pair!r}: give one pair of track ids as A-B, e.g. --pair 12-15")
-        if plot is not None:
-            from idenet_viz.style import require_matplotlib
+        if plot is not None:  # before the work: the extra is there and the picture can be written
+            from idenet_viz.style import image_path
 
-            require_matplotlib()  # before the slow part
+            try:
+                picture = image_path(plot)
+            except ValueError as err:
+                raise ValueError(f"--plot {err}") from None
+            check_writable(picture, "--plot", (picture.suffix,), make_folder=True)
         tracks = load_tracks(recording)
         ids = parse_pairs(pair, {str(i) for i in tracks.ids}, option="--pair")[0]  # an id may hold a "-"
         map_path = map_file if map_file is not None else map_for(recording)

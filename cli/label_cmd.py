@@ -54,21 +54,20 @@ def label(
 ) -> None:
     """Label every co-present vehicle pair with the rules and cache them (the paper's balanced samples are
     drawn from them when training and evaluating)."""
-    from rich.console import Console
-
     from idenet_infer.layout import is_dataset_root
     from idenet_train.cache import build_cache
 
     from ._options import check_folder_output
+    from ._terminal import console as stream_console
+    from ._terminal import report_console
 
     with user_errors():
         check_folder_output(out, "--out")
         if is_dataset_root(out):
             raise ValueError(f"--out {out}: is a dataset root; give the cache a folder of its own (cache/labels)")
-    console = Console()
-    with user_errors(), labelling_progress(console) as show:
+    with user_errors(), labelling_progress(stream_console(stderr=True)) as show:
         stats = build_cache(out, data, scenario, on_recording=show)
-    console.print(stats_table(stats))
+    report_console().print(stats_table(stats))
 
 
 @contextlib.contextmanager
@@ -131,20 +130,20 @@ def label_stats(
     \b
       idenet label-stats --data ../shared/interaction --json label_stats.json
     """
-    from rich.console import Console
-
     from idenet_infer.layout import resolve_root, short_name
     from idenet_train.label_stats import label_stats as compute
     from idenet_train.label_stats import totals
 
     from ._options import check_writable
+    from ._terminal import console as stream_console
+    from ._terminal import report_console
 
     if json_out is not None:  # found out now, not after minutes of labelling
         with user_errors():
             check_writable(json_out, "--json", (".json",), make_folder=True)
-    console = Console()
+    console = report_console()
     with user_errors():
-        with labelling_progress(console) as show:
+        with labelling_progress(stream_console(stderr=True)) as show:
             stats = compute(data, scenario, on_recording=show, yield_signs=yield_signs)
         if json_out is not None:
             json_out.parent.mkdir(parents=True, exist_ok=True)

@@ -100,7 +100,7 @@ def with_reader_options(options: TagOptions, agent_types: str | None, list_what:
 
 def _check_file(options: TagOptions) -> None:
     """The single-file outputs are writable and the plotting extra is there, so no tagging is wasted."""
-    from ._options import check_writable
+    from ._options import check_writable, why_not_a_folder
 
     out, frames, plot, map_path = options.out, options.frames, options.plot, options.map_path
     if options.workers != 1 or options.ray is not None:
@@ -118,7 +118,7 @@ def _check_file(options: TagOptions) -> None:
     if plot.exists() and not plot.is_dir():
         raise ValueError(f"--plot {plot}: is a file, not a folder")
     if not plot.parent.is_dir():
-        raise ValueError(f"--plot {plot}: folder {plot.parent} does not exist")
+        raise ValueError(f"--plot {plot}: {why_not_a_folder(plot.parent)}")
     if map_path is not None and not map_path.is_file():
         raise ValueError(f"--map {map_path}: no such map file")
     try:

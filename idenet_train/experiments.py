@@ -27,7 +27,8 @@ import numpy as np
 
 from idenet_infer.files import atomic_write, write_results_section
 from idenet_infer.layout import short_name
-from idenet_train.dataset import Samples, load_samples
+from idenet_train.cache import load_split
+from idenet_train.dataset import Samples
 from idenet_train.evaluate import evaluate, named_shares
 from idenet_train.losses import LossWeights
 from idenet_train.model import EXTRA_INPUTS
@@ -122,7 +123,7 @@ class Runner:
         self.base, self.budget, self.work, self.log = base, budget, work, log
         self.scenarios = sorted(p.name for p in cache.iterdir() if p.is_dir() and any(p.glob("*.npz")))
         self.data = {
-            s: {split: load_samples(cache, [s], split) for split in ("train", "val", "test")} for s in self.scenarios
+            s: {split: load_split(cache, [s], split) for split in ("train", "val", "test")} for s in self.scenarios
         }
         self.runs: list[dict] = []
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_viz.style import new_figure, require_matplotlib, type_colour, type_initial, type_label
+from idenet_viz.style import new_figure, require_matplotlib, save_figure, type_colour, type_initial, type_label
 
 #: Points drawn in the scatter; more only slows rendering and hides the densities under ink.
 MAX_SCATTER = 20_000
@@ -439,7 +439,8 @@ def plot_type_order(reports: dict, type_names: Sequence[str], path: str | os.Pat
 
 
 def read_metrics_log(path: str | os.PathLike) -> list[dict]:
-    """The per-epoch records of a training run's ``metrics.jsonl``; ``ValueError`` names a bad line."""
+    """The per-epoch records of a training run's ``metrics.jsonl``, each a JSON object with some numeric
+    train or val entry to draw; ``ValueError`` names a bad line (read before any figure is drawn)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no metrics log")
@@ -447,11 +448,16 @@ def read_metrics_log(path: str | os.PathLike) -> list[dict]:
     for n, line in enumerate(path.read_text().splitlines(), 1):
         if line.strip():
             try:
-                records.append(json.loads(line))
+                record = json.loads(line)
             except json.JSONDecodeError:
                 raise ValueError(f"{path}, line {n}: not JSON") from None
+            if not isinstance(record, dict):
+                raise ValueError(f"{path}, line {n}: not a JSON object of one epoch's metrics")
+            records.append(record)
     if not records:
         raise ValueError(f"{path}: the metrics log is empty")
+    if not _curves(records, ()):
+        raise ValueError(f"{path}: the metrics log has no numeric train or val entries")
     return records
 
 
@@ -465,11 +471,16 @@ def _curves(records: Sequence[dict], type_names: Sequence[str]) -> dict[str, dic
             xs.append(epoch)
             ys.append(float(value))
 
-    for r in records:
-        epoch = int(r.get("epoch", len(panels) + 1))
-        for key, value in (r.get("train") or {}).items():
+    def entries(record: dict, split: str) -> dict:  # a log written by something else may hold anything
+        value = record.get(split)
+        return value if isinstance(value, dict) else {}
+
+    for n, r in enumerate(records, 1):
+        epoch = r.get("epoch")
+        epoch = int(epoch) if isinstance(epoch, int | float) and np.isfinite(epoch) else n
+        for key, value in entries(r, "train").items():
             add(f"train {key}", "train", epoch, value)
-        for key, value in (r.get("val") or {}).items():
+        for key, value in entries(r, "val").items():
             if key == "type_shares" and isinstance(value, list):
                 for c, share in enumerate(value):
                     add("val type shares", type_names[c] if c < len(type_names) else f"type_{c}", epoch, share)
@@ -510,8 +521,5 @@ def plot_training_curves(
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
-    """Save ``fig`` to ``path``; returns the file written (matplotlib adds ``.png`` to a name without a suffix)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    return path if path.suffix else path.with_name(path.name + ".png")
+    """Save ``fig`` to ``path`` at the analysis figures' resolution; returns the file written."""
+    return save_figure(fig, path, dpi=110)

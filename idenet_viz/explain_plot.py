@@ -10,9 +10,8 @@ import numpy as np
 
 from idenet_infer.pairs import rows_at
 from idenet_infer.tracks import Tracks
-from idenet_viz.analysis import _save  # one way to write a figure (dpi, parent folders)
 from idenet_viz.map_layer import draw_map
-from idenet_viz.style import RULE_COLOUR, STOP_LINE_COLOUR, VEHICLE_COLOURS, new_figure
+from idenet_viz.style import RULE_COLOUR, STOP_LINE_COLOUR, VEHICLE_COLOURS, new_figure, save_figure
 
 #: Metres of map shown around the pair's paths.
 MARGIN_M = 12.0
@@ -88,4 +87,4 @@ def plot_explanation(
     """
     fig = new_figure(7.0, 8.0)
     draw_explanation(fig, explanation, tracks, map_path)
-    return _save(fig, out)
+    return save_figure(fig, out, dpi=110)

@@ -29,6 +29,7 @@ from idenet_viz.style import (
     VEHICLE_COLOURS,
     new_figure,
     require_matplotlib,
+    save_figure,
     type_colour,
     type_label,
 )
@@ -248,9 +249,7 @@ def plot_pair(
         tracks, result, None if map_path is None else Path(map_path), rule_windows, model_name, dpi
     )
     _draw_snapshots(ax_map, scene, step_colours(result), snapshot_steps(len(result.frames)))
-    path = Path(path)
-    fig.savefig(path)
-    return path
+    return save_figure(fig, path)
 
 
 def animate_pair(

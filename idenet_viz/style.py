@@ -9,8 +9,10 @@ before type naming (so they never share a colour), else by a hash of the name.
 
 from __future__ import annotations
 
+import os
 import re
 import zlib
+from pathlib import Path
 from types import ModuleType
 
 INSTALL_HINT = "plotting needs the viz extra: pip install 'idenet[viz]'"
@@ -71,3 +73,30 @@ def new_figure(width: float, height: float, dpi: int = 100):  # -> matplotlib.fi
     from matplotlib.figure import Figure
 
     return Figure(figsize=(width, height), dpi=dpi, layout="constrained")
+
+
+def image_path(path: str | os.PathLike) -> Path:
+    """The file a picture asked for as ``path`` is written to: a name without a suffix gets ``.png``
+    (matplotlib's own default); ``ValueError`` names a suffix matplotlib cannot write. Cheap, so commands
+    check it before their work."""
+    require_matplotlib()
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    path = Path(path)
+    if not path.suffix:
+        path = path.with_name(path.name + ".png")
+    if path.suffix[1:].lower() not in FigureCanvasBase.get_supported_filetypes():
+        raise ValueError(f"{path}: matplotlib cannot write {path.suffix} images; give .png, .pdf or .svg")
+    return path
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: float | None = None) -> Path:
+    """Write ``fig`` to :func:`image_path` of ``path`` atomically (a reader never meets half a picture),
+    making missing folders; returns the file written."""
+    from idenet_infer.files import atomic_write
+
+    path = image_path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format=path.suffix[1:].lower(), dpi=dpi if dpi is not None else "figure")
+    return path

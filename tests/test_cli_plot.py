@@ -106,6 +106,7 @@ def test_no_rule_windows_without_a_map(recording: Path, tmp_path: Path, monkeypa
     [
         (["--plot", "{tmp}/plots", "--map", "{tmp}/missing.osm"], "--map {tmp}/missing.osm: no such map file"),
         (["--plot", "{tmp}/no/plots"], "folder {tmp}/no does not exist"),
+        (["--plot", "{rec}/plots"], "{rec} is a file, not a folder"),
         (["--plot", "{rec}"], "is a file, not a folder"),
         (["--map", "{tmp}/missing.osm"], "--map and --gif belong to --plot DIR"),
         (["--gif"], "--map and --gif belong to --plot DIR"),
@@ -114,7 +115,7 @@ def test_no_rule_windows_without_a_map(recording: Path, tmp_path: Path, monkeypa
 def test_bad_plot_options_fail_before_tagging(args: list[str], fragment: str, recording: Path, tmp_path: Path) -> None:
     result = invoke(recording, *(a.format(tmp=tmp_path, rec=recording) for a in args))
     assert result.exit_code == 1
-    assert_one_line_error(result, fragment.format(tmp=tmp_path))
+    assert_one_line_error(result, fragment.format(tmp=tmp_path, rec=recording))
     assert "tagged" not in result.stderr  # refused before any work
     assert not (tmp_path / "plots").exists()
 

@@ -296,6 +296,8 @@ def checkpoint(cache, tmp_path_factory):
             "not an IDE-Net checkpoint",
         ),
         (["experiments", "--data", "{cache}", "--out", "{tmp}/no/R.md"], "folder {tmp}/no does not exist"),
+        (["experiments", "--data", "{cache}", "--out", "{tmp}/afile/R.md"], "{tmp}/afile is a file, not a folder"),
+        (["experiments", "--data", "{cache}", "--out", "{tmp}/Q.md"], "--out {tmp}/Q.json: is a folder"),
         (["experiments", "--data", "{cache}", "--out", "{tmp}/R.json"], "must end in .md"),
         (["experiments", "--data", "{cache}", "--out", "{tmp}/R.md", "--work", "{tmp}/afile"], "is a file, not a"),
         (["export", "{tmp}/same.onnx", "--out", "{tmp}/same.onnx"], "is the input"),
@@ -309,6 +311,7 @@ def test_an_output_that_cannot_be_written_or_names_an_input_is_refused_before_th
     (tmp_path / "afile").write_text("x")
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "last.pt").write_text("hi")
+    (tmp_path / "Q.json").mkdir()  # where experiments would write its numbers
     (tmp_path / "same.onnx").write_bytes(checkpoint.read_bytes())
     (tmp_path / "root" / "recorded_trackfiles").mkdir(parents=True)
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}

@@ -87,3 +87,19 @@ def test_an_out_that_cannot_take_the_report_is_refused_before_any_run(tmp_path):
         result = CliRunner().invoke(app, args)
         assert result.exit_code == 1 and message in result.output and "Traceback" not in result.output
         assert not (tmp_path / "work").exists()
+
+
+def test_a_cache_without_test_recordings_is_refused_before_any_run(tmp_path):
+    import pytest
+
+    from idenet_infer.layout import DataError
+
+    cache = tmp_path / "labels"
+    for k, recording in enumerate(("vehicle_tracks_001", "vehicle_tracks_002")):  # validation and training only
+        save_samples(
+            make_samples(8, seed=k, min_len=10, max_len=16, scenario="DR_USA_Roundabout_FT", recording=recording),
+            cache / "DR_USA_Roundabout_FT" / f"{recording}.npz",
+        )
+    with pytest.raises(DataError, match="no test samples for FT"):
+        run_experiments(cache, tmp_path / "R.md", Budget(epochs=1, max_train=8, max_val=4), "t", tmp_path / "w", print)
+    assert not (tmp_path / "w").exists() and not (tmp_path / "R.md").exists()

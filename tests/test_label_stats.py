@@ -188,6 +188,14 @@ runner = CliRunner()
 _register()
 
 
+def test_tables_redirected_to_a_file_keep_every_cell_whole_and_the_progress_stays_on_stderr(root):
+    result = runner.invoke(app, ["label-stats", "--data", str(root)], env={"COLUMNS": "40"})  # not a terminal
+    assert result.exit_code == 0, result.output
+    assert "labelled" not in result.stdout and "…" not in result.stdout
+    lines = [" ".join(line.replace("│", " ").split()) for line in result.stdout.splitlines()]
+    assert "SS 5 5 1 3 1 / 1 / 1 4 / 0 0 / 3 / 1 2 (2) 26" in lines
+
+
 def test_command_prints_both_tables_and_writes_json_that_matches_the_label_cache(root, tmp_path):
     out = tmp_path / "stats" / "label_stats.json"
     result = runner.invoke(app, ["label-stats", "--data", str(root), "--json", str(out)], env={"COLUMNS": "200"})

@@ -334,6 +334,9 @@ def test_type_check_command_prints_names_robustness_and_share_gap(tmp_path):
     report = json.loads((tmp_path / "r.json").read_text())
     assert 0 < report["robustness"]["window_steps"] < int(load_samples_steps(tmp_path / "cache", "test"))
     assert report["share_pairs"] == {"train": 16, "test": 16}
+    for bad in ("inf", "1e300", "-1"):  # a noise that tests nothing is refused before the check
+        refused = CliRunner().invoke(app, [*args, "--noise-m", bad])
+        assert refused.exit_code == 2 and "--noise-m" in refused.output and "Traceback" not in refused.output
 
 
 def test_type_check_on_a_chosen_scenario_reads_only_its_recordings_and_compares_the_names(tmp_path):

@@ -200,6 +200,14 @@ def test_metrics_log_errors(tmp_path):
     (tmp_path / "metrics.jsonl").write_text('{"epoch": 1}\nnot json\n')
     with pytest.raises(ValueError, match="line 2"):
         read_metrics_log(tmp_path / "metrics.jsonl")
+    (tmp_path / "metrics.jsonl").write_text("[1, 2]\n")
+    with pytest.raises(ValueError, match="line 1: not a JSON object"):
+        read_metrics_log(tmp_path / "metrics.jsonl")
+    (tmp_path / "metrics.jsonl").write_text('{"epoch": "one", "train": [1], "val": {"note": "x"}}\n')
+    with pytest.raises(ValueError, match="no numeric train or val entries"):
+        read_metrics_log(tmp_path / "metrics.jsonl")
+    (tmp_path / "metrics.jsonl").write_text('{"epoch": "one", "train": {"loss": 0.5}}\n')
+    assert read_metrics_log(tmp_path / "metrics.jsonl") == [{"epoch": "one", "train": {"loss": 0.5}}]
 
 
 def test_analyze_command_end_to_end(tmp_path):
