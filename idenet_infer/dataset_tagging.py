@@ -143,7 +143,7 @@ def tag_dataset(
     if not recordings and not unreadable:
         raise DatasetError(f"{root}: no track files (.csv, .csv.gz or Argoverse 2 scenario_*.parquet) found")
     notes = []
-    if ray_address is None and workers > usable_cores():
+    if ray_address in (None, "local") and workers > usable_cores():  # a cluster's cores are its own
         notes.append(f"--workers {workers} is more than the {usable_cores()} usable cores: using {usable_cores()}")
         workers = usable_cores()
     tagger = Tagger(model, threads=1)  # fails fast on a bad model, and tags in-process when workers == 1

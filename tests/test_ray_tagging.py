@@ -13,7 +13,11 @@ from tests import scenes
 from tests.dataset_helpers import by_pair, tagged_alone, untrained_model, write_dataset
 
 
-def test_ray_mode_gives_exactly_the_rows_of_tagging_each_file_alone_and_reports_bad_files(tmp_path: Path):
+def test_ray_mode_gives_exactly_the_rows_of_tagging_each_file_alone_and_reports_bad_files(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import idenet_infer.dataset_tagging as dt
+
     model = untrained_model(tmp_path / "idenet.onnx")
     root = tmp_path / "interaction"
     files = write_dataset(root)
@@ -21,8 +25,10 @@ def test_ray_mode_gives_exactly_the_rows_of_tagging_each_file_alone_and_reports_
     scenes.write_csv({"track_id": ["1"], "frame_id": [1]}, bad)
     out = tmp_path / "events.parquet"
 
+    monkeypatch.setattr(dt, "usable_cores", lambda: 1)  # a local Ray is capped to this machine's cores too
     report = tag_dataset(root, out, workers=2, model=model, ray_address="local")
 
+    assert report.notes == ("--workers 2 is more than the 1 usable cores: using 1",)
     assert len(report.done) == 5 and report.rows == 75
     assert [f.recording.path for f in report.failed] == [bad]
     assert "missing column(s) timestamp_ms" in report.failed[0].reason
