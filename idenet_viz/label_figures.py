@@ -118,7 +118,7 @@ def no_start_pairs(tracks, stop_zones, count: int = 1) -> list[tuple[str, str]]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from idenet_infer.layout import map_path, resolve_root, short_name
+    from idenet_infer.layout import map_path, recording_name, recordings, resolve_root, short_name
     from idenet_infer.tracks import load_tracks
     from idenet_train.explain import explain_pair
     from idenet_train.labels import LabelConfig
@@ -139,8 +139,14 @@ def main(argv: list[str] | None = None) -> None:
         q = np.percentile(v, [10, 25, 50, 75, 90]) if len(v) else []
         print(f"  {short_name(name)}: {len(v)} crossings, percentiles 10/25/50/75/90 {np.round(q, 1).tolist()} m")
 
+    def first(scenario: str) -> Path:  # .csv or .csv.gz, as the dataset's layout holds it
+        found = [p for p in recordings(root, scenario) if recording_name(p) == "vehicle_tracks_000"]
+        if not found:
+            raise SystemExit(f"error: {root}: no {scenario} vehicle_tracks_000 recording")
+        return found[0]
+
     gl = "DR_USA_Intersection_GL"
-    tracks = load_tracks(root / "recorded_trackfiles" / gl / "vehicle_tracks_000.csv.gz")
+    tracks = load_tracks(first(gl))
     gl_map = map_path(root, gl)
     print(
         plot_front_zones(
@@ -149,7 +155,7 @@ def main(argv: list[str] | None = None) -> None:
     )
 
     for scenario in ("DR_USA_Intersection_MA", "DR_USA_Roundabout_FT"):
-        path = root / "recorded_trackfiles" / scenario / "vehicle_tracks_000.csv.gz"
+        path = first(scenario)
         tracks = load_tracks(path)
         mp = map_path(root, scenario)
         zones = load_map(mp).stop_zones if mp is not None else ()
