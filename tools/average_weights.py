@@ -9,8 +9,9 @@ Runs that share their first stage sit in one basin of the loss, where the mean o
 better than either. The average keeps the first checkpoint's configuration, type names and validation
 metrics; its calibration, when offset, type temperature and those metrics are stale until ``--finalize``
 refits and rescores them on validation, so what marks a finished run (and its epoch and time) is dropped.
-The checkpoints must have one architecture and name their types in one order (a what head whose types came
-out permuted would be averaged across types).
+The checkpoints must have one architecture, one model configuration and frame interval (but for what the
+finalize step refits: :data:`REFITTED`) and name their types in one order (a what head whose types came
+out permuted would be averaged across types). ``--out`` must be a new ``.pt`` file, none of the inputs.
 """
 
 from __future__ import annotations
@@ -22,7 +23,35 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from idenet_cli._options import check_not_input, check_writable  # noqa: E402
+
 from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
+from tools._cli import interruptible  # noqa: E402
+
+#: The model configuration's fields that ``idenet train --finalize`` fits anew on validation
+#: (``idenet_train.train.finalize``): the whether calibration and threshold, the type temperature and the
+#: when offset. They may differ between the averaged checkpoints; every other field must agree.
+REFITTED = (
+    "whether_scale",
+    "whether_bias",
+    "whether_knots",
+    "whether_values",
+    "whether_threshold",
+    "what_temperature",
+    "when_offset",
+)
+
+
+def config_difference(first: Checkpoint, other: Checkpoint) -> tuple[str, object, object] | None:
+    """The first field of the model configuration (:data:`REFITTED` aside), or the frame interval, in which
+    ``other`` differs from ``first``: (field, other's value, first's value); None where they agree."""
+    a, b = first.config.to_dict(), other.config.to_dict()
+    for key in sorted(set(a) | set(b)):
+        if key not in REFITTED and a.get(key) != b.get(key):
+            return f"model config {key}", b.get(key), a.get(key)
+    if first.frame_interval_ms != other.frame_interval_ms:
+        return "frame_interval_ms", other.frame_interval_ms, first.frame_interval_ms
+    return None
 
 
 def average(paths: list[Path]) -> Checkpoint:
@@ -35,6 +64,10 @@ def average(paths: list[Path]) -> Checkpoint:
             raise ValueError(f"{path}: another architecture than {paths[0]}")
         if c.type_names != first.type_names:
             raise ValueError(f"{path}: types {c.type_names}, {paths[0]}: {first.type_names}; not averaged")
+        differs = config_difference(first, c)
+        if differs is not None:
+            field, theirs, mine = differs
+            raise ValueError(f"{path}: {field} {theirs!r}, {paths[0]}: {mine!r}; not averaged")
     mean = {
         k: (sum(s[k].double() for s in states) / len(states)).to(v.dtype) if v.is_floating_point() else v
         for k, v in states[0].items()
@@ -46,6 +79,7 @@ def average(paths: list[Path]) -> Checkpoint:
     return first
 
 
+@interruptible("--out was not written")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("checkpoints", type=Path, nargs="+", help="two or more checkpoints of one architecture")
@@ -54,15 +88,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if len(args.checkpoints) < 2:
             raise ValueError("give at least two checkpoints to average")
+        check_writable(args.out, "--out", (".pt",), make_folder=True)  # before the checkpoints are read
+        check_not_input(args.out, "--out", args.checkpoints)
         for p in args.checkpoints:
             if not p.is_file():
                 raise ValueError(f"{p}: no such checkpoint")
         soup = average(args.checkpoints)
-    except ValueError as err:
+        save_checkpoint(args.out, soup)  # atomic: an interrupted write leaves no partial file
+    except (ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(args.out, soup)
     print(f"{args.out}: the mean of {len(args.checkpoints)} checkpoints; refit with idenet train --finalize")
     return 0
 

@@ -17,7 +17,8 @@ a bin's mean probability and its positive rate, and every bin more than 0.05 off
 ``--min-bin`` pairs (a smaller bin's rate is not known to 0.05). ``--isotonic-bins N`` fits the isotonic
 map on bins of N pairs instead of finalize's :data:`~idenet_train.evaluate.ISOTONIC_BIN_PAIRS` (a coarser,
 smoother map), 0 Platt scaling alone: does another shape of calibration hold better across recordings?
-``--no-train`` leaves out the training third (the two rows that read it). Test recordings are never read.
+``--no-train`` leaves out the training third (the two rows that read it). With a single validation
+recording there are no others to fit on: its row says so. Test recordings are never read.
 About 1.2 minutes on the 2-core VM (0.5 without the training third).
 """
 
@@ -40,18 +41,26 @@ from idenet_train.evaluate import (  # noqa: E402
     calibration_error,
     fit_whether_calibration,
 )
+from tools._cli import interruptible  # noqa: E402
 
 Part = tuple[np.ndarray, np.ndarray]  # (whether logit, label) per pair
 
 
-def logits(checkpoint: Path, samples) -> np.ndarray:
+def load_model(checkpoint: Path):
+    """The checkpoint's model, in eval mode (:class:`~idenet_train.checkpoint.CheckpointError`, a
+    ``ValueError`` naming the file, for anything else)."""
+    from idenet_train.checkpoint import load_checkpoint
+
+    return load_checkpoint(checkpoint).model.eval()
+
+
+def logits(model, samples) -> np.ndarray:
+    """The model's whether logit on every pair of ``samples``."""
     import torch
 
-    from idenet_train.checkpoint import load_checkpoint
     from idenet_train.evaluate import predict
 
     torch.set_num_threads(1)
-    model = load_checkpoint(checkpoint).model.eval()
     with torch.no_grad():
         return predict(model, samples).whether_logit.astype(np.float64)
 
@@ -74,9 +83,12 @@ def score(p: np.ndarray, labels: np.ndarray, min_bin: int) -> dict:
     return {"ece": calibration_error(labels, p)["ece"], "largest_gap": max(gaps) if gaps else None, "bins_off": off}
 
 
-def cross_fitted(val: Part, recording: np.ndarray, extra: list[Part] | None, isotonic_bins: int) -> np.ndarray:
+def cross_fitted(val: Part, recording: np.ndarray, extra: list[Part] | None, isotonic_bins: int) -> np.ndarray | None:
     """Every validation pair calibrated by a fit without its recording (on the others, plus ``extra``;
-    ``extra`` alone when there are no others to use: ``None`` for the others only)."""
+    ``extra`` alone when there are no others to use: ``None`` for the others only, and then None where a
+    single validation recording leaves no others to fit on)."""
+    if extra is None and len(np.unique(recording)) < 2:
+        return None
     p = np.empty(len(val[0]))
     for name in np.unique(recording):
         out = recording == name
@@ -84,6 +96,7 @@ def cross_fitted(val: Part, recording: np.ndarray, extra: list[Part] | None, iso
     return p
 
 
+@interruptible()
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", type=Path, default=Path("models/idenet.pt"))
@@ -104,14 +117,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --train-every {args.train_every}: give 1 (every training recording) or more", file=sys.stderr)
         return 1
     try:
+        model = load_model(args.checkpoint)  # a foreign file is refused before the data loads
         cache = resolve_cache(args.data)
         names = resolve_scenarios(cache, None)
         val, train = load_split(cache, names, "val"), load_split(cache, names, "train")
-    except (DataError, ValueError) as err:
+    except (DataError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
-    if not args.checkpoint.is_file():
-        print(f"error: {args.checkpoint}: no such checkpoint", file=sys.stderr)
         return 1
     recording = np.char.add(np.char.add(val.scenario.astype(str), "/"), val.recording.astype(str))
     third = set(sorted(set(zip(train.scenario, train.recording, strict=True)))[:: args.train_every])
@@ -120,19 +131,22 @@ def main(argv: list[str] | None = None) -> int:
     share = "training third" if args.train_every == 3 else f"training recordings (every {args.train_every})"
     print(f"logits: {len(val)} validation pairs of {len(set(recording))} recordings{reads}", file=sys.stderr)
     bins = args.isotonic_bins
-    val_part = (logits(args.checkpoint, val), val.whether)
+    val_part = (logits(model, val), val.whether)
     rows = {
         "all validation recordings (in-sample)": fit([val_part], bins)(val_part[0]),
         "the other validation recordings": cross_fitted(val_part, recording, None, bins),
     }
     if not args.no_train:
-        train_part = (logits(args.checkpoint, train), train.whether)
+        train_part = (logits(model, train), train.whether)
         rows[f"the other validation recordings + {share}"] = cross_fitted(val_part, recording, [train_part], bins)
         rows[share] = fit([train_part], bins)(val_part[0])
     gap = f"largest gap (bins >= {args.min_bin} pairs)"
     print(f"| each validation recording calibrated on | ECE | {gap} | bins > 0.05 off (p, rate, pairs) |")
     print("|---|---|---|---|")
     for label, p in rows.items():
+        if p is None:
+            print(f"| {label} | n/a | n/a | one validation recording: no others to fit on |")
+            continue
         s = score(p, val_part[1], args.min_bin)
         largest = "-" if s["largest_gap"] is None else f"{s['largest_gap']:.3f}"
         print(f"| {label} | {s['ece']:.4f} | {largest} | {s['bins_off'] or 'none'} |")

@@ -27,7 +27,7 @@ the model calls and negatives it leaves alone. For each group, three readings of
 Then the best F1 a veto of the model's calls by the spot's stop rate reaches (cuts 0.05-0.5). If the
 map-free readings separated the groups, a recording-level input could buy precision; the table says
 whether they do. About 1 minute for the validation split on the 2-core VM (the recordings are read from
-the INTERACTION root, ``--root``).
+the INTERACTION root, ``--root``, as ``.csv`` or ``.csv.gz``).
 """
 
 from __future__ import annotations
@@ -43,12 +43,21 @@ sys.path.insert(0, str(REPO))
 
 from idenet_cli.evaluate_cmd import markdown_head, markdown_row  # noqa: E402
 
-from idenet_infer.layout import map_path, resolve_root, short_name  # noqa: E402
+from idenet_infer.layout import (  # noqa: E402
+    TRACKS,
+    is_dataset_root,
+    map_path,
+    recording_name,
+    recordings,
+    resolve_root,
+    short_name,
+)
 from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.dataset import Samples  # noqa: E402
 from idenet_train.evaluate import detection_metrics  # noqa: E402
 from idenet_train.features import STEP_S  # noqa: E402
 from idenet_train.labels import NEGATIVE, POSITIVE, RULE_STOP, LabelConfig  # noqa: E402
+from tools._cli import interruptible  # noqa: E402
 
 #: The spot: other vehicles passing within this many metres, heading within this many degrees.
 SPOT_M, SPOT_DEG = 2.0, 30.0
@@ -81,6 +90,29 @@ def longest_standstills(samples: Samples, longer_s: float, stop_mps: float) -> n
     return found
 
 
+def data_root(given: Path | None) -> Path:
+    """The INTERACTION root the recordings are read from: ``--root``, else ``$IDENET_DATA``, else the
+    default location (:func:`~idenet_infer.layout.resolve_root`); :class:`DataError` naming ``--root``."""
+    if given is not None and not is_dataset_root(given):
+        raise DataError(f"--root {given}: not an INTERACTION data root (it has no {TRACKS}/ folder)")
+    try:
+        return resolve_root(given)
+    except DataError as err:
+        raise DataError(f"{err}; give the INTERACTION root with --root") from None
+
+
+def recording_file(root: Path, scenario: str, recording: str) -> Path:
+    """The track file of one cached recording under the INTERACTION ``root``, ``.csv`` or ``.csv.gz``
+    (:func:`~idenet_infer.layout.recordings`); :class:`DataError` naming ``--root`` where it has none."""
+    for path in recordings(root, scenario):
+        if recording_name(path) == recording:
+            return path
+    raise DataError(
+        f"--root {root}: no {TRACKS}/{scenario}/{recording}.csv or .csv.gz; give the INTERACTION root the "
+        "label cache was made from"
+    )
+
+
 def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelConfig) -> dict[str, np.ndarray]:
     """Per pair with a standstill: the map's distance to the stop line ahead, the spot's stop rate, the
     queued share and the driving distance to its next standstill (inf: none; NaN where no standstill)."""
@@ -92,7 +124,7 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
     cos_spot = np.cos(np.radians(SPOT_DEG))
     zones_of: dict[str, tuple] = {}  # each scenario's map is read once
     for scenario, recording in sorted(set(zip(samples.scenario, samples.recording, strict=True))):
-        tracks = load_tracks(root / "recorded_trackfiles" / scenario / f"{recording}.csv.gz")
+        tracks = load_tracks(recording_file(root, scenario, recording))
         if scenario not in zones_of:
             found = map_path(root, scenario)
             zones_of[scenario] = tuple(load_map(found).stop_zones) if found is not None else ()
@@ -185,15 +217,18 @@ def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule:
         rated = rate[~np.isnan(rate)]
         quartiles = " / ".join(f"{q:.2f}" for q in np.percentile(rated, [25, 50, 75])) if len(rated) else "n/a"
         share = [f"{band.mean():.2f}" if len(line) else "n/a" for band in bands]
-        again = f"{(read['again_m'][member] <= zone_end).mean():.2f}"
+        empty = not member.any()  # a group without pairs has no shares
+        again = "n/a" if empty else f"{(read['again_m'][member] <= zone_end).mean():.2f}"
         cross = read["cross_m"][member]
         cross = cross[~np.isnan(cross)]
         crossing = " / ".join(f"{q:.1f}" for q in np.percentile(cross, [25, 50, 75])) if len(cross) else "n/a"
         crossing += f" ({len(cross) / max(1, int(member.sum())):.2f})"
-        rows.append([name, str(int(member.sum())), *share, quartiles, f"{(queued > 0.5).mean():.2f}", again, crossing])
+        queue = "n/a" if empty else f"{(queued > 0.5).mean():.2f}"
+        rows.append([name, str(int(member.sum())), *share, quartiles, queue, again, crossing])
     return rows
 
 
+@interruptible()
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", type=Path, default=REPO / "models" / "idenet.pt")
@@ -208,18 +243,20 @@ def main(argv: list[str] | None = None) -> int:
         from idenet_train.checkpoint import load_checkpoint
 
         cache = resolve_cache(args.data)
-        root = resolve_root(args.root)
-        samples = load_split(cache, resolve_scenarios(cache, None), args.split)
-        torch.set_num_threads(1)
+        root = data_root(args.root)
         model = load_checkpoint(args.checkpoint).model.eval()
+        samples = load_split(cache, resolve_scenarios(cache, None), args.split)
+        for scenario, recording in sorted(set(zip(samples.scenario, samples.recording, strict=True))):
+            recording_file(root, scenario, recording)  # every recording found before the minutes of reading
+        torch.set_num_threads(1)
         with torch.no_grad():
             decided = network(model, samples)[0].decided
-    except (DataError, ValueError) as err:
+        rule = LabelConfig()
+        standstills = longest_standstills(samples, rule.stop_positive_s, rule.stop_speed_mps)
+        read = readings(samples, standstills, root, rule)
+    except (DataError, ValueError, OSError) as err:  # a damaged track file or map: TrackFileError, a ValueError
         print(f"error: {err}", file=sys.stderr)
         return 1
-    rule = LabelConfig()
-    standstills = longest_standstills(samples, rule.stop_positive_s, rule.stop_speed_mps)
-    read = readings(samples, standstills, root, rule)
     waits = standstills[:, 0] >= 0
     stop_positive = (samples.whether == POSITIVE) & ((samples.rules & RULE_STOP) > 0)
     groups = {

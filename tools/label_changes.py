@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -38,6 +39,10 @@ from idenet_infer.tracks import load_tracks
 from idenet_train import labels
 from idenet_train.labels import LabelConfig, RuleLabels, StopLabels, combine
 from idenet_train.maps import load_map
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from tools._cli import interruptible
 
 CHANGES = ("stop_signs", "precedence", "front_zone", "following")
 #: v1's following test: a collision point needs this much path ahead of both cars at the pair's start.
@@ -103,6 +108,7 @@ def recording_changes(path: Path, zones: tuple, config: LabelConfig) -> dict[str
     }
 
 
+@interruptible("--json was not written")
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=None)
@@ -128,4 +134,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

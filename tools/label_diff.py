@@ -20,6 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from tools._cli import interruptible
+
 _DUMP = r"""
 import json, sys
 from pathlib import Path
@@ -60,6 +64,7 @@ def dump(checkout: Path, data: Path) -> dict[str, list[int]]:
     return json.loads(proc.stdout)
 
 
+@interruptible("--json was not written")
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("old", type=Path)
@@ -99,4 +104,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -39,6 +39,7 @@ from idenet_infer.layout import short_name  # noqa: E402
 from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.evaluate import detection_metrics  # noqa: E402
 from idenet_train.labels import POSITIVE  # noqa: E402
+from tools._cli import interruptible  # noqa: E402
 
 #: The thresholds each choice is made from.
 CUTS = np.round(np.arange(0.05, 0.951, 0.01), 2)
@@ -69,6 +70,7 @@ def grouped_decisions(p: np.ndarray, groups: np.ndarray, cuts: dict[str, float])
     return p > limit
 
 
+@interruptible()
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", type=Path, default=REPO / "models" / "idenet.pt")

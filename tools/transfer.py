@@ -8,17 +8,17 @@ Run from the repository root::
 For each held-out scenario X: the shipped model's two-stage recipe on the other four, each stage an
 ``idenet train --scenario <the other four>`` in its own process: ``--out OUT/X/stage1``, then ``--init
 OUT/X/stage1/best.pt --epochs 5 --lr 1e-3 --seed 1 --out OUT/X`` (:class:`FineTune`; ``--finetune-epochs 0``
-trains the first stage alone into OUT/X). Training is skipped where ``--checkpoint X=PATH`` names an
-existing run or OUT/X/best.pt is a finished run's (a stopped run is trained again); ``transfer.json``
-records how the scored checkpoint was trained. Then the standstill heuristic fitted on the training recordings of
-the other four only, and :func:`idenet_train.baselines.baseline_table` on every pair of X's ``--split``
-recordings (``test``, or ``all`` of them: none was trained on). Writes ``OUT/X/transfer.json`` and, with
-``--results``, one table per held-out scenario into the ``--section`` (default ``transfer``) of that
-markdown file (other sections untouched), and with
-more than one held-out scenario a summary: every-pair F1 of each method per held-out scenario, and the
-network's margin over the best map-free baseline. The heuristic's fit (4-10 min of grid search a scenario)
-is kept in ``OUT/X/standstill.json`` and reused while its inputs (cache, training recordings, grid) are the
-same.
+trains the first stage alone into OUT/X). Training is skipped where ``--checkpoint X=PATH`` names an existing
+run or OUT/X/best.pt is a finished run's (a stopped run is trained again); a kept run trained on other
+scenarios than the other four, or a given one that saw X, is refused, and the tables name the scenarios the
+scored checkpoint was trained on; ``transfer.json`` records how it was trained. Then the standstill heuristic
+fitted on the training recordings of the other four only, and :func:`idenet_train.baselines.baseline_table` on
+every pair of X's ``--split`` recordings (``test``, or ``all`` of them: none was trained on). Writes
+``OUT/X/transfer.json`` and, with ``--results``, one table per held-out scenario into the ``--section``
+(default ``transfer``) of that markdown file (other sections untouched), and with more than one held-out
+scenario a summary: every-pair F1 of each method per held-out scenario, and the network's margin over the best
+map-free baseline. The heuristic's fit (4-10 min of grid search a scenario) is kept in
+``OUT/X/standstill.json`` and reused while its inputs (cache, training recordings, grid) are the same.
 ``--recordings K`` first builds a subset cache (links to K recordings per scenario and split) in
 OUT/cache: a quick check of the whole chain (``--recordings 1 --epochs 1``).
 """
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shlex
 import subprocess
@@ -37,6 +38,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from idenet_cli._options import check_folder_output, check_report  # noqa: E402
 from idenet_cli.evaluate_cmd import (  # noqa: E402
     METHOD_NAMES,
     baseline_markdown,
@@ -50,6 +52,13 @@ from idenet_train.baselines import StandstillParams  # noqa: E402
 from idenet_train.cache import DataError, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.evaluate import f1_score  # noqa: E402
 from idenet_train.splits import split_of  # noqa: E402
+from tools._cli import interruptible  # noqa: E402
+
+#: What an interrupted run leaves: the child runs and the heuristic's fits write their files atomically.
+KEPT = (
+    "finished runs and heuristic fits under --out are kept (a stopped stage is trained again); "
+    "rerun the same command to go on; --results was not written"
+)
 
 
 def subset_cache(cache: Path, out: Path, per_split: int) -> Path:
@@ -108,19 +117,93 @@ def train_recipe(
         train_run(cache, sources, run, config, epochs)
         return
     stage1 = run / "stage1"
-    if not finished(stage1 / "best.pt"):
+    if not finished(stage1 / "best.pt", sources):
         train_run(cache, sources, stage1, config, epochs)
     init, lr, seed = stage1 / "best.pt", finetune.lr, finetune.seed
     train_run(cache, sources, run, config, finetune.epochs, init=init, lr=lr, seed=seed)
 
 
-def finished(checkpoint: Path) -> bool:
+def finished(checkpoint: Path, sources: list[str] | None = None) -> bool:
     """Whether ``checkpoint`` is a finished run's best (:func:`idenet_train.train.finalized`). A stopped run
-    is trained again, not fine-tuned from or scored."""
+    is trained again, not fine-tuned from or scored. Given ``sources``, a finished run trained on other
+    scenarios (another cache, another held-out scenario) is refused (:class:`DataError`), not reused."""
     from idenet_train.checkpoint import load_checkpoint
     from idenet_train.train import finalized
 
-    return checkpoint.is_file() and finalized(load_checkpoint(checkpoint))
+    if not checkpoint.is_file():
+        return False
+    ckpt = load_checkpoint(checkpoint)
+    if not finalized(ckpt):
+        return False
+    if sources is not None and sorted(trained_on(ckpt)) != sorted(sources):
+        raise DataError(
+            f"{checkpoint}: a finished run trained on {names_of(trained_on(ckpt))}, not on "
+            f"{names_of(sources)}; give another --out, or remove it to train again"
+        )
+    return True
+
+
+def trained_on(ckpt) -> list[str]:
+    """The scenarios a checkpoint was trained on (its ``data["scenarios"]``; empty where it says none)."""
+    return [str(s) for s in ckpt.data.get("scenarios") or []]
+
+
+def names_of(scenarios: list[str]) -> str:
+    """``GL, MA`` for the scenarios' full names; ``no recorded scenarios`` for none."""
+    return ", ".join(map(short_name, scenarios)) if scenarios else "no recorded scenarios"
+
+
+def given_checkpoint(item: str, path: Path, target: str) -> list[str]:
+    """Check a ``--checkpoint X=PATH`` before any work: a finished IDE-Net run (:class:`CheckpointError`,
+    a ``ValueError``, otherwise) that records its training scenarios and never saw the held-out ``target``;
+    returns those scenarios."""
+    from idenet_train.checkpoint import CheckpointError, load_checkpoint
+    from idenet_train.train import finalized
+
+    try:
+        ckpt = load_checkpoint(path)
+    except CheckpointError as err:
+        raise DataError(f"--checkpoint {item}: {err}") from None
+    if not finalized(ckpt):
+        raise DataError(
+            f"--checkpoint {item}: a stopped run's best, not finalized (its thresholds and calibration are "
+            "stale); finish it with idenet train --finalize"
+        )
+    scenarios = trained_on(ckpt)
+    if not scenarios:
+        raise DataError(f"--checkpoint {item}: the checkpoint does not record the scenarios it was trained on")
+    if target in scenarios:
+        raise DataError(
+            f"--checkpoint {item}: trained on {names_of(scenarios)}, the held-out {short_name(target)} among "
+            "them; give a run trained without it"
+        )
+    return scenarios
+
+
+def sources_of(cache: Path, target: str) -> list[str]:
+    """The scenarios a transfer run for ``target`` trains on: every other one of the cache, refusing none
+    (``idenet train`` without ``--scenario`` would train on the held-out scenario itself)."""
+    sources = [s for s in resolve_scenarios(cache, None) if s != target]
+    if not sources:
+        raise DataError(
+            f"--heldout {short_name(target)}: {cache} has no other scenario to train on; a transfer run needs "
+            "at least two scenarios in the cache"
+        )
+    return sources
+
+
+def check_heldout(cache: Path, target: str, out: Path, given: Path | None, split: str, finetune: FineTune) -> None:
+    """What :func:`transfer` would find wrong only after minutes of training, found before any: no other
+    scenario, no ``split`` recordings of ``target``, or a kept run in ``out`` trained on other scenarios."""
+    from idenet_train.dataset import cache_files
+
+    sources = sources_of(cache, target)
+    if not cache_files(cache, [target], None if split == "all" else split):
+        raise DataError(f"no {split} recordings of {short_name(target)} in {cache}")
+    if given is None:
+        run = out / short_name(target)
+        if not finished(run / "best.pt", sources) and finetune.epochs:
+            finished(run / "stage1" / "best.pt", sources)
 
 
 def recipe_of(checkpoint: Path) -> dict:
@@ -203,17 +286,20 @@ def transfer(
     import torch
 
     from idenet_train.baselines import baseline_table
+    from idenet_train.checkpoint import load_checkpoint
     from idenet_train.dataset import load_samples
 
     torch.set_num_threads(1)
-    known = resolve_scenarios(cache, None)
     (target,) = resolve_scenarios(cache, [heldout])
-    sources = [s for s in known if s != target]
+    sources = sources_of(cache, target)
     run = out / short_name(target)
     if checkpoint is None:
         checkpoint = run / "best.pt"
-        if not finished(checkpoint):
+        if not finished(checkpoint, sources):
             train_recipe(cache, sources, run, config, epochs, finetune)
+        scored_on = trained_on(load_checkpoint(checkpoint))
+    else:
+        scored_on = given_checkpoint(str(checkpoint), checkpoint, target)
     params, fit = standstill_fit(cache, sources, run)
     samples = load_samples(cache, [target], None if split == "all" else split)
     if len(samples) == 0:
@@ -223,7 +309,7 @@ def transfer(
         {
             "standstill_fit": fit,
             "heldout": target,
-            "trained_on": sources,
+            "trained_on": scored_on,  # the checkpoint's own scenarios
             "checkpoint": str(checkpoint),
             "recipe": recipe_of(checkpoint),
             "split": split,
@@ -235,6 +321,22 @@ def transfer(
     return table
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """The option values, outputs and given checkpoints refused before any work (``ValueError``)."""
+    if args.results is not None:
+        check_report(args.results, "--results")
+    check_folder_output(args.out, "--out")
+    if args.epochs is not None and args.epochs < 1:
+        raise ValueError(f"--epochs {args.epochs}: give 1 or more")
+    if args.finetune_epochs < 0:
+        raise ValueError(f"--finetune-epochs {args.finetune_epochs}: give 0 (the first stage alone) or more")
+    if not (math.isfinite(args.finetune_lr) and args.finetune_lr > 0):
+        raise ValueError(f"--finetune-lr {args.finetune_lr}: give a positive learning rate")
+    if args.recordings is not None and args.recordings < 1:
+        raise ValueError(f"--recordings {args.recordings}: give 1 or more recordings per scenario and split")
+
+
+@interruptible(KEPT)
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, default=Path("cache/labels"), help="label cache (idenet label)")
@@ -248,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="X=PATH",
-        help="use this run for held-out scenario X instead of training one",
+        help="use this run (a finished one, trained without X) for held-out scenario X instead of training one",
     )
     recipe = FineTune()
     parser.add_argument(
@@ -265,19 +367,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--recordings", type=int, default=None, help="subset cache: K recordings per scenario/split")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    finetune = FineTune(args.finetune_epochs, args.finetune_lr, args.finetune_seed)
     try:
+        check_options(args)
         cache = resolve_cache(args.data)
         given = {}
         for item in args.checkpoint:
             name, sep, path = item.partition("=")
             if not sep or not Path(path).is_file():
                 raise DataError(f"--checkpoint {item!r}: expected X=PATH of an existing checkpoint")
-            given[resolve_scenarios(cache, [name])[0]] = Path(path)
-        if args.finetune_epochs < 0:
-            raise ValueError(f"--finetune-epochs {args.finetune_epochs}: give 0 (the first stage alone) or more")
+            target = resolve_scenarios(cache, [name])[0]
+            given_checkpoint(item, Path(path), target)  # a foreign file or a run that saw X: refused now
+            given[target] = Path(path)
         targets = [resolve_scenarios(cache, [h])[0] for h in args.heldout]
+        for t in targets:
+            sources_of(cache, t)
         if args.recordings is not None:
             cache = subset_cache(cache, args.out / "cache", args.recordings)
+        for t in targets:
+            check_heldout(cache, t, args.out, given.get(t), args.split, finetune)
         tables = [
             transfer(
                 cache,
@@ -288,25 +396,25 @@ def main(argv: list[str] | None = None) -> int:
                 checkpoint=given.get(t),
                 split=args.split,
                 seed=args.seed,
-                finetune=FineTune(args.finetune_epochs, args.finetune_lr, args.finetune_seed),
+                finetune=finetune,
             )
             for t in targets
         ]
-    except (DataError, ValueError, FileNotFoundError) as err:
+        given_args = argv if argv is not None else sys.argv[1:]
+        command = "python tools/transfer.py " + " ".join(shlex.quote(a) for a in given_args)
+        parts = [f"Transfer: train on four scenarios, every pair of the fifth's {args.split} recordings (`{command}`)."]
+        for t in tables:
+            title = f"held out {short_name(t['heldout'])}, trained on {names_of(t['trained_on'])}"
+            parts.append(f"**{title}** ({t['checkpoint']})\n\n" + baseline_markdown(t, args.split))
+        if len(tables) > 1:
+            parts.insert(1, "Every-pair F1 by held-out scenario:\n\n" + summary_markdown(tables))
+        text = "\n\n".join(parts)
+        print(text)
+        if args.results is not None:
+            write_results_section(args.results, args.section, f"## {args.title}\n\n" + text)
+    except (DataError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
-    given_args = argv if argv is not None else sys.argv[1:]
-    command = "python tools/transfer.py " + " ".join(shlex.quote(a) for a in given_args)
-    parts = [f"Transfer: train on four scenarios, every pair of the fifth's {args.split} recordings (`{command}`)."]
-    for t in tables:
-        title = f"held out {short_name(t['heldout'])}, trained on {', '.join(map(short_name, t['trained_on']))}"
-        parts.append(f"**{title}** ({t['checkpoint']})\n\n" + baseline_markdown(t, args.split))
-    if len(tables) > 1:
-        parts.insert(1, "Every-pair F1 by held-out scenario:\n\n" + summary_markdown(tables))
-    text = "\n\n".join(parts)
-    print(text)
-    if args.results is not None:
-        write_results_section(args.results, args.section, f"## {args.title}\n\n" + text)
     return 0
 
 

@@ -12,7 +12,9 @@ share of them the rules call positive: where the map's stop lines lie decides th
 precision of calling every wait, and a model that learns it from some scenarios carries it to the
 others. With ``--checkpoint X=PATH`` (X a scenario, or ``all``): that model's recall on the scenario's
 positive waits and the share of its negative waits it calls interacting, on the ``--split`` recordings
-other than train. About 1-5 minutes for train and test on the 2-core VM.
+other than train, labelled with the scenarios the checkpoint was trained on (its own record: with or
+without the row's scenario). The table is printed once every row is computed (progress on stderr), so a
+data error leaves no partial table. About 1-5 minutes for train and test on the 2-core VM.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from idenet_infer.layout import short_name  # noqa: E402
 from idenet_train.cache import DataError, load_split, resolve_cache, resolve_scenarios  # noqa: E402
 from idenet_train.dataset import Samples  # noqa: E402
 from idenet_train.labels import NOT_SURE, POSITIVE  # noqa: E402
+from tools._cli import interruptible  # noqa: E402
 
 
 def waits(samples: Samples, batch_size: int = 128) -> np.ndarray:
@@ -69,22 +72,34 @@ def wait_row(samples: Samples, flagged: np.ndarray, decided: np.ndarray | None =
     return row
 
 
-def decider(checkpoint: Path) -> Callable[[Samples], np.ndarray]:
-    """The checkpoint's pair decisions, as the evaluation's network row makes them (``baselines.network``);
-    the model is loaded once."""
+def decider(checkpoint: Path) -> tuple[Callable[[Samples], np.ndarray], list[str]]:
+    """The checkpoint's pair decisions, as the evaluation's network row makes them (``baselines.network``;
+    the model is loaded once), and the scenarios it was trained on (its ``data["scenarios"]``)."""
     import torch
 
     from idenet_train.baselines import network
     from idenet_train.checkpoint import load_checkpoint
 
     torch.set_num_threads(1)
-    model = load_checkpoint(checkpoint).model.eval()
+    ckpt = load_checkpoint(checkpoint)
+    model = ckpt.model.eval()
 
     def decide(samples: Samples) -> np.ndarray:
         with torch.no_grad():
             return network(model, samples)[0].decided
 
-    return decide
+    return decide, [str(s) for s in ckpt.data.get("scenarios") or []]
+
+
+def trained_label(scenario: str, trained: list[str], known: list[str]) -> str:
+    """The model cell of a row of ``scenario`` scored by a model trained on ``trained`` (of the cache's
+    ``known`` scenarios): whether it saw the scenario, and on what it was trained."""
+    if not trained:
+        return "trained on unrecorded scenarios"
+    if set(known) <= set(trained):
+        return "trained on all"
+    on = ", ".join(short_name(s) for s in trained)
+    return f"trained {'with' if scenario in trained else 'without'} it (on {on})"
 
 
 def _f(x: float | None) -> str:
@@ -92,6 +107,7 @@ def _f(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.3f}"
 
 
+@interruptible()
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, default=Path("cache/labels"), help="label cache (idenet label)")
@@ -108,23 +124,28 @@ def main(argv: list[str] | None = None) -> int:
             if not sep or not Path(path).is_file():
                 raise DataError(f"--checkpoint {item!r}: expected X=PATH of an existing checkpoint")
             models[name if name == "all" else resolve_scenarios(cache, [name])[0]] = decider(Path(path))
-        head = ["scenario", "split", "waits", "positive share", "model", "recall on positive waits"]
-        print(markdown_head([*head, "negative waits called"]))
+        lines = []  # printed once all are computed: a data error half way leaves no partial table
         for scenario in scenarios:
             for split in splits:
                 samples = load_split(cache, [scenario], split)
                 flagged = waits(samples)
                 row = wait_row(samples, flagged)
                 cells = [short_name(scenario), split, str(row["waits"]), _f(row["positive_share"])]
-                print(markdown_row(cells) + " | | |", flush=True)  # the model's three cells empty
+                lines.append(markdown_row(cells) + " | | |")  # the model's three cells empty
                 for name in (scenario, "all"):
                     if name in models and split != "train":
-                        scored = wait_row(samples, flagged, models[name](samples))
-                        label = "trained without it" if name == scenario else "trained on all"
-                        print(markdown_row([*cells, label, _f(scored["recall"]), _f(scored["negatives_called"])]))
-    except (DataError, ValueError) as err:
+                        decide, trained = models[name]
+                        scored = wait_row(samples, flagged, decide(samples))
+                        called = [_f(scored["recall"]), _f(scored["negatives_called"])]
+                        lines.append(markdown_row([*cells, trained_label(scenario, trained, scenarios), *called]))
+                print(f"{short_name(scenario)} {split}: {row['waits']:,} waits", file=sys.stderr, flush=True)
+    except (DataError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
+    head = ["scenario", "split", "waits", "positive share", "model", "recall on positive waits"]
+    print(markdown_head([*head, "negative waits called"]))
+    for line in lines:
+        print(line)
     return 0
 
 
