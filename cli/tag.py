@@ -175,6 +175,11 @@ def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
     map_path = options.map_path or map_for(tracks.source)
     windows = None
     if map_path is not None and chosen:
+        from idenet_viz.map_layer import WRONG_MAP_SHARE, off_map_share
+
+        off = off_map_share(map_path, tracks.x, tracks.y)
+        if off > WRONG_MAP_SHARE:
+            _say(f"warning: {off:.0%} of the positions lie off the lanes of {map_path}: is it this recording's map?")
         windows = rule_windows(tracks, [(p.track_id_1, p.track_id_2) for p in chosen], map_path)
     options.plot.mkdir(exist_ok=True)  # also when no pair interacts: the folder asked for exists
     written: list[Path] = []

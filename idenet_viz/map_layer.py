@@ -34,6 +34,42 @@ def _load(path: str):
     return load_map(path)
 
 
+#: A position farther than about this (m) from every lane boundary of a map lies off it (lanes are 3-4 m
+#: wide; the grid of :func:`off_map_share` counts 4-6 m as near).
+MAP_NEAR_M = 4.0
+_CELL_M = MAP_NEAR_M / 2
+#: Above this share of positions off the map, the map is taken for another scenario's. On the five
+#: scenarios' vehicle_tracks_000 the own map leaves 0.000-0.014 off and each of the other four 0.137-0.720.
+WRONG_MAP_SHARE = 0.10
+
+
+def off_map_share(map_path: str | os.PathLike, x, y) -> float:
+    """The share of positions ``x``, ``y`` (m, the tracks' frame) farther than about :data:`MAP_NEAR_M`
+    from every lane boundary of the map: near 0 on the recording's own map, large on another scenario's
+    (the INTERACTION maps share one local frame, so their extents overlap; nothing else would say so, and
+    that map's stop lines would silently decide the rule windows drawn)."""
+    import numpy as np
+
+    lines = [b.points for b in load_scenario_map(map_path).lane_boundaries if len(b.points)]
+    if not lines or not len(x):
+        return 0.0
+    dense = []
+    for line in lines:  # vertices of a straight boundary may lie far apart: points every metre along it
+        steps = np.linalg.norm(np.diff(line, axis=0), axis=1)
+        s = np.concatenate([[0.0], np.cumsum(steps)])
+        at = np.linspace(0.0, s[-1], max(2, int(s[-1]) + 2))
+        dense.append(np.stack([np.interp(at, s, line[:, 0]), np.interp(at, s, line[:, 1])], axis=1))
+    cells = np.unique(np.floor(np.concatenate(dense) / _CELL_M).astype(np.int64), axis=0)
+    near = {(int(i + di), int(j + dj)) for i, j in cells for di in (-2, -1, 0, 1, 2) for dj in (-2, -1, 0, 1, 2)}
+    ci, cj = (np.floor(np.asarray(v, dtype=np.float64) / _CELL_M).astype(np.int64) for v in (x, y))
+    keys = set(zip(ci.tolist(), cj.tolist(), strict=True))
+    off = {k for k in keys if k not in near}
+    if not off:
+        return 0.0
+    lookup = np.array([(i, j) in off for i, j in zip(ci.tolist(), cj.tolist(), strict=True)])
+    return float(lookup.mean())
+
+
 def draw_map(ax, map_path: str | os.PathLike) -> list:
     """Draw the map's lane boundaries and stop lines on ``ax``; returns legend handles for what was drawn.
 

@@ -94,6 +94,12 @@ def test_map_is_found_in_the_dataset_layout_and_brings_the_rule_windows(
     assert asked == [([("1", "2")], osm)]
     assert f"(map {osm})" in result.stderr
     assert_png(tmp_path / "plots" / "1-2.png")
+    assert "warning" not in result.stderr  # the scene lies on its map
+    elsewhere = tmp_path / "elsewhere.osm"  # another scenario's map: 5 km away
+    write_osm(elsewhere, {"line_thin": [line + 5000.0 for line in east + north]})
+    result = invoke(track_file, "--plot", tmp_path / "plots2", "--map", elsewhere)
+    assert result.exit_code == 0, result.stderr
+    assert f"warning: 100% of the positions lie off the lanes of {elsewhere}: is it this" in result.stderr
 
 
 def test_no_rule_windows_without_a_map(recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -347,3 +347,15 @@ def test_tsne_features_are_what_the_what_head_reads():
     model = IDENet(ModelConfig(hidden=16, heads=2, when_offset=10.0, types_from_kinematics=True)).eval()
     steps = collect_steps(model, samples, ["Noticing", "Yielding", "Caution"], with_features=True)
     assert steps.features.shape == (48, 6) and model.what_head.conv1.in_channels == 6  # the kinematic signature
+
+
+@pytest.mark.realdata
+def test_a_recording_lies_on_its_own_map_and_off_another_scenarios(data_root):
+    pytest.importorskip("lanelet2")
+    from idenet_infer.tracks import load_tracks
+    from idenet_viz.map_layer import WRONG_MAP_SHARE, off_map_share
+
+    tracks = load_tracks(data_root / "recorded_trackfiles" / "DR_USA_Roundabout_FT" / "vehicle_tracks_000.csv.gz")
+    own = off_map_share(data_root / "maps" / "DR_USA_Roundabout_FT.osm", tracks.x, tracks.y)
+    other = off_map_share(data_root / "maps" / "DR_USA_Intersection_MA.osm", tracks.x, tracks.y)
+    assert own < 0.02 < WRONG_MAP_SHARE < 0.3 < other  # measured 0.014 and 0.334
