@@ -32,6 +32,7 @@ belongs to the caller (``progress`` callback), so the SDK does not depend on ric
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator
@@ -155,7 +156,8 @@ def tag_dataset(
     agent_types = tuple(agent_types)
     if agent_types:  # only when given, so that the parts of earlier runs stay valid
         settings["agent_types"] = list(agent_types)
-    with PartStore(parts, settings) as store, signals_interrupt():
+    cluster = _ray_backend().session(ray_address, workers) if ray_address is not None else contextlib.nullcontext()
+    with cluster, PartStore(parts, settings) as store, signals_interrupt():
         cached = {r.key: store.valid_rows(r.key, r.path) for r in recordings}
         skipped = [r for r in recordings if cached[r.key] is not None]
         todo = [r for r in recordings if cached[r.key] is None]

@@ -14,6 +14,7 @@ same path as on the driver (shared storage); a custom ``model`` path must be rea
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -50,6 +51,19 @@ def connect(address: str, workers: int) -> bool:
     else:
         ray.init(address=address, logging_level="ERROR")
     return True
+
+
+@contextlib.contextmanager
+def session(address: str, workers: int) -> Iterator[None]:
+    """Ray joined (or started) for a whole run, so that a cluster that cannot be reached fails before the
+    run makes its parts folder; shut down afterwards when this call started it (:func:`tag_recordings`
+    inside uses the running Ray as it is)."""
+    started = connect(address, workers)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def tag_recordings(

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import idenet_infer
 from idenet_infer.dataset_tagging import DATASET_COLUMNS, DatasetError, read_events, tag_dataset
 from idenet_infer.recordings import discover_recordings
 from tests import scenes
@@ -187,6 +188,7 @@ def test_ray_mode_without_ray_is_refused_before_tagging(model, dataset, tmp_path
     root, _ = dataset
     monkeypatch.setitem(sys.modules, "ray", None)
     monkeypatch.delitem(sys.modules, "idenet_infer.ray", raising=False)
+    monkeypatch.delattr(idenet_infer, "ray", raising=False)  # a Ray test before this one imported it
     with pytest.raises(DatasetError, match=r"pip install 'idenet\[ray\]'"):
         tag_dataset(root, tmp_path / "events.csv", model=model, ray_address="local")
     assert not (tmp_path / "events.csv.parts").exists()

@@ -33,3 +33,20 @@ def test_ray_mode_gives_exactly_the_rows_of_tagging_each_file_alone_and_reports_
     assert [f.recording.path for f in report.failed] == [bad]
     assert "missing column(s) timestamp_ms" in report.failed[0].reason
     assert by_pair(read_events(out)) == by_pair(tagged_alone(model, files))
+
+
+def test_a_cluster_that_cannot_be_reached_fails_before_the_run_makes_its_parts_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import idenet_infer.ray as backend
+
+    def unreachable(address: str, workers: int) -> bool:
+        raise ConnectionError(f"Failed to connect to Ray cluster at {address}")
+
+    monkeypatch.setattr(backend, "connect", unreachable)
+    root = tmp_path / "interaction"
+    write_dataset(root)
+    out = tmp_path / "events.csv"
+    with pytest.raises(ConnectionError, match=r"10\.255\.255\.1:6379"):
+        tag_dataset(root, out, model=untrained_model(tmp_path / "idenet.onnx"), ray_address="10.255.255.1:6379")
+    assert not out.exists() and not (tmp_path / "events.csv.parts").exists()
