@@ -27,7 +27,14 @@ import numpy as np
 
 from idenet_infer import track_csv
 from idenet_infer.track_csv import read_csv_columns, read_header, read_interaction_csv
-from idenet_infer.tracks import REQUIRED_COLUMNS, TrackFileError, Tracks, TrackWarning, tracks_from_columns
+from idenet_infer.tracks import (
+    REQUIRED_COLUMNS,
+    TrackFileError,
+    Tracks,
+    TrackWarning,
+    tracks_from_columns,
+    whole_numbers,
+)
 
 #: Argoverse 2 scenarios are sampled at 10 Hz.
 AV2_FRAME_INTERVAL_MS = 100
@@ -228,17 +235,13 @@ def read_argoverse2(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
 
 
 def _whole_numbers(path: Path, name: str, values: np.ndarray) -> np.ndarray:
-    """``values`` as int64, refusing (with the table row) a value that is not a whole number: a cast would
-    truncate 1.7 to 1 or turn text into an exception without the file's name."""
+    """``values`` as int64, refusing (with the table row) a value that is not a whole number (text too: a
+    cast would raise without the file's name)."""
     try:
         numbers = np.asarray(values, dtype=np.float64)
     except (TypeError, ValueError):
         numbers = np.array([_float_or_nan(v) for v in values], dtype=np.float64)
-    bad = ~np.isfinite(numbers) | (numbers != np.round(numbers)) | (np.abs(numbers) > 2**53)
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise TrackFileError(f"{path}: row {i}, column {name}: {str(values[i])!r} is not a whole number")
-    return numbers.astype(np.int64)
+    return whole_numbers(numbers, values, lambda i: f"{path}: row {i}, column {name}")
 
 
 def _float_or_nan(value: object) -> float:

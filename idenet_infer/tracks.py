@@ -253,12 +253,19 @@ def _numeric(source: _Where, name: str, values: np.ndarray, dtype: type) -> np.n
                 raise TrackFileError(f"{source}: {source.row(i)}, column {name}: {str(v)!r} is not a number") from None
         raise TrackFileError(f"{source}: column {name} is not numeric") from None
     if dtype is np.int64:
-        bad = ~np.isfinite(out) | (out != np.round(out)) | (np.abs(out) > 2**53)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise TrackFileError(f"{source}: {source.row(i)}, column {name}: {str(values[i])!r} is not an integer")
-        return out.astype(np.int64)
+        return whole_numbers(out, values, lambda i: f"{source}: {source.row(i)}, column {name}")
     return out
+
+
+def whole_numbers(numbers: np.ndarray, values: np.ndarray, where: Callable[[int], str]) -> np.ndarray:
+    """``numbers`` (float64, NaN where a cell was no number) as int64, refusing the first that is not a whole
+    number float64 holds exactly (a cast would truncate 1.7 to 1); ``where(i)`` names row ``i`` of
+    ``values`` (the cells as read) in the message."""
+    bad = ~np.isfinite(numbers) | (numbers != np.round(numbers)) | (np.abs(numbers) > 2**53)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise TrackFileError(f"{where(i)}: {str(values[i])!r} is not a whole number")
+    return numbers.astype(np.int64)
 
 
 def _text(source: _Where, name: str, values: np.ndarray) -> np.ndarray:
@@ -607,4 +614,5 @@ __all__ = [
     "as_tracks",
     "load_tracks",
     "tracks_from_columns",
+    "whole_numbers",
 ]

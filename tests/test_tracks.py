@@ -90,7 +90,7 @@ def _bad(scene: dict[str, np.ndarray], column: str, row: int, value: object) -> 
         ("vy", "", "row 12, column vy: '' is not a number"),
         ("x", "nan", "row 12, column x: nan is not finite"),
         ("y", "inf", "row 12, column y: inf is not finite"),
-        ("frame_id", "1.5", "row 12, column frame_id: '1.5' is not an integer"),
+        ("frame_id", "1.5", "row 12, column frame_id: '1.5' is not a whole number"),
     ],
 )
 def test_bad_value_is_named_with_file_row_and_column(tmp_path, scene, suffix, column, value, message):
