@@ -51,7 +51,7 @@ def experiments(
     with user_errors():
         cache = resolve_cache(data)
         check_report(out, "--out")  # before hours of runs
-        check_writable(out.with_suffix(".json"), "--out", (".json",))  # the numbers are written beside it
+        check_writable(out.with_suffix(".json"), "the numbers beside --out:", (".json",))
         check_folder_output(work, "--work")
     command = "idenet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with user_errors():

@@ -49,11 +49,13 @@ def explain(
         if plot is not None:  # before the work: the extra is there and the picture can be written
             from idenet_viz.style import image_path
 
+            if plot.is_dir():  # idenet-tag's --plot takes a folder; this one names the picture
+                raise ValueError(f"--plot {plot}: is a folder; give the picture's file name (pair.png)")
             try:
                 picture = image_path(plot)
             except ValueError as err:
                 raise ValueError(f"--plot {err}") from None
-            check_writable(picture, "--plot", (picture.suffix,), make_folder=True)
+            check_writable(picture, "--plot", (picture.suffix.lower(),), make_folder=True)
         tracks = load_tracks(recording)
         ids = parse_pairs(pair, {str(i) for i in tracks.ids}, option="--pair")[0]  # an id may hold a "-"
         map_path = map_file if map_file is not None else map_for(recording)
@@ -62,7 +64,7 @@ def explain(
         if plot is not None:
             from idenet_viz.explain_plot import plot_explanation
 
-            plot = plot_explanation(explanation, tracks, plot, map_path)  # the path matplotlib wrote
+            plot = plot_explanation(explanation, tracks, plot, map_path)  # the file written (.png added)
     except (PairError, TrackFileError, MapError, ValueError, ImportError, OSError) as err:
         fail(str(err))
     if map_path is None:

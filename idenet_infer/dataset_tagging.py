@@ -156,7 +156,12 @@ def tag_dataset(
     agent_types = tuple(agent_types)
     if agent_types:  # only when given, so that the parts of earlier runs stay valid
         settings["agent_types"] = list(agent_types)
-    cluster = _ray_backend().session(ray_address, workers) if ray_address is not None else contextlib.nullcontext()
+    # A fresh run joins Ray first, so that a cluster it cannot reach leaves no parts folder; a resumed run
+    # joins it only if a recording is left to tag (a finished run re-merges without the cluster).
+    fresh = not parts.exists()
+    cluster = contextlib.nullcontext()
+    if ray_address is not None and fresh:
+        cluster = _ray_backend().session(ray_address, workers)
     with cluster, PartStore(parts, settings) as store, signals_interrupt():
         cached = {r.key: store.valid_rows(r.key, r.path) for r in recordings}
         skipped = [r for r in recordings if cached[r.key] is not None]

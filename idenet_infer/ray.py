@@ -55,8 +55,8 @@ def connect(address: str, workers: int) -> bool:
 
 @contextlib.contextmanager
 def session(address: str, workers: int) -> Iterator[None]:
-    """Ray joined (or started) for a whole run, so that a cluster that cannot be reached fails before the
-    run makes its parts folder; shut down afterwards when this call started it (:func:`tag_recordings`
+    """Ray joined (or started) for a whole fresh run, so that a cluster that cannot be reached fails before
+    the run makes its parts folder; shut down afterwards when this call started it (:func:`tag_recordings`
     inside uses the running Ray as it is)."""
     started = connect(address, workers)
     try:

@@ -38,6 +38,11 @@ class Checkpoint:
     def config(self) -> ModelConfig:
         return self.model.cfg
 
+    @property
+    def scenarios(self) -> list[str]:
+        """The scenarios it was trained on (``data["scenarios"]``; empty where it records none)."""
+        return [str(s) for s in self.data.get("scenarios") or []]
+
 
 def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint) -> None:
     """Write atomically (temp file then rename) so an interrupted run never leaves a broken checkpoint."""

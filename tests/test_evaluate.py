@@ -297,7 +297,10 @@ def checkpoint(cache, tmp_path_factory):
         ),
         (["experiments", "--data", "{cache}", "--out", "{tmp}/no/R.md"], "folder {tmp}/no does not exist"),
         (["experiments", "--data", "{cache}", "--out", "{tmp}/afile/R.md"], "{tmp}/afile is a file, not a folder"),
-        (["experiments", "--data", "{cache}", "--out", "{tmp}/Q.md"], "--out {tmp}/Q.json: is a folder"),
+        (
+            ["experiments", "--data", "{cache}", "--out", "{tmp}/Q.md"],
+            "the numbers beside --out: {tmp}/Q.json: is a folder",
+        ),
         (["experiments", "--data", "{cache}", "--out", "{tmp}/R.json"], "must end in .md"),
         (["experiments", "--data", "{cache}", "--out", "{tmp}/R.md", "--work", "{tmp}/afile"], "is a file, not a"),
         (["export", "{tmp}/same.onnx", "--out", "{tmp}/same.onnx"], "is the input"),

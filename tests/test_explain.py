@@ -134,7 +134,8 @@ def test_command_plot_writes_a_picture(stop_scene, tmp_path):
     [
         ("{tmp}/f.txt/pair.png", "--plot {tmp}/f.txt/pair.png: {tmp}/f.txt is a file, not a folder"),
         ("{tmp}/pair.pt", "--plot {tmp}/pair.pt: matplotlib cannot write .pt images"),
-        ("{tmp}", "--plot {tmp}.png: "),  # a folder's name: the picture beside it, in a folder that exists
+        ("{tmp}", "--plot {tmp}: is a folder; give the picture's file name"),  # idenet-tag's --plot is one
+        ("{tmp}/pair.png", "--plot {tmp}/pair.png: is a folder"),
     ],
 )
 def test_command_plot_that_cannot_be_written_is_one_error_before_the_work(stop_scene, tmp_path, plot, message):
@@ -143,14 +144,18 @@ def test_command_plot_that_cannot_be_written_is_one_error_before_the_work(stop_s
     (tmp_path / "f.txt").write_text("x")
     (tmp_path / "pair.png").mkdir()
     result = runner.invoke(app, ["explain", str(track_file), "--pair", "1-2", "--plot", plot.format(tmp=tmp_path)])
-    if plot == "{tmp}":
-        assert result.exit_code == 0 and (tmp_path.parent / f"{tmp_path.name}.png").is_file()
-        return
     assert result.exit_code == 1 and f"error: {message.format(tmp=tmp_path)}" in result.output
     assert "Traceback" not in result.output and "map:" not in result.output  # nothing explained
-    folder = tmp_path / "pair.png"
-    result = runner.invoke(app, ["explain", str(track_file), "--pair", "1-2", "--plot", str(folder)])
-    assert result.exit_code == 1 and f"error: --plot {folder}: is a folder, not a file" in result.output
+    assert not (tmp_path.parent / f"{tmp_path.name}.png").exists()
+
+
+def test_command_plot_takes_any_case_of_a_suffix(stop_scene, tmp_path):
+    pytest.importorskip("matplotlib")
+    track_file, _ = stop_scene
+    for name in ("UP.PNG", "Fig.Svg"):
+        result = runner.invoke(app, ["explain", str(track_file), "--pair", "1-2", "--plot", str(tmp_path / name)])
+        assert result.exit_code == 0, result.output
+        assert (tmp_path / name).stat().st_size > 1000
 
 
 @pytest.mark.parametrize(

@@ -50,3 +50,6 @@ def test_a_cluster_that_cannot_be_reached_fails_before_the_run_makes_its_parts_f
     with pytest.raises(ConnectionError, match=r"10\.255\.255\.1:6379"):
         tag_dataset(root, out, model=untrained_model(tmp_path / "idenet.onnx"), ray_address="10.255.255.1:6379")
     assert not out.exists() and not (tmp_path / "events.csv.parts").exists()
+    tag_dataset(root, out, model=untrained_model(tmp_path / "idenet.onnx"))  # tagged without Ray
+    rerun = tag_dataset(root, out, model=untrained_model(tmp_path / "idenet.onnx"), ray_address="10.255.255.1:6379")
+    assert len(rerun.skipped) == 5 and rerun.rows == 75  # nothing left to tag: no cluster needed to re-merge

@@ -109,7 +109,7 @@ def recording_changes(path: Path, zones: tuple, config: LabelConfig) -> dict[str
 
 
 @interruptible("--json was not written")
-def main() -> None:
+def main() -> int | None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=None)
     parser.add_argument("--scenario", action="append")

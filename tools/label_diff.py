@@ -65,7 +65,7 @@ def dump(checkout: Path, data: Path) -> dict[str, list[int]]:
 
 
 @interruptible("--json was not written")
-def main() -> None:
+def main() -> int | None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("old", type=Path)
     parser.add_argument("--data", type=Path, default=Path("../shared/interaction"))

@@ -135,17 +135,12 @@ def finished(checkpoint: Path, sources: list[str] | None = None) -> bool:
     ckpt = load_checkpoint(checkpoint)
     if not finalized(ckpt):
         return False
-    if sources is not None and sorted(trained_on(ckpt)) != sorted(sources):
+    if sources is not None and sorted(ckpt.scenarios) != sorted(sources):
         raise DataError(
-            f"{checkpoint}: a finished run trained on {names_of(trained_on(ckpt))}, not on "
+            f"{checkpoint}: a finished run trained on {names_of(ckpt.scenarios)}, not on "
             f"{names_of(sources)}; give another --out, or remove it to train again"
         )
     return True
-
-
-def trained_on(ckpt) -> list[str]:
-    """The scenarios a checkpoint was trained on (its ``data["scenarios"]``; empty where it says none)."""
-    return [str(s) for s in ckpt.data.get("scenarios") or []]
 
 
 def names_of(scenarios: list[str]) -> str:
@@ -169,7 +164,7 @@ def given_checkpoint(item: str, path: Path, target: str) -> list[str]:
             f"--checkpoint {item}: a stopped run's best, not finalized (its thresholds and calibration are "
             "stale); finish it with idenet train --finalize"
         )
-    scenarios = trained_on(ckpt)
+    scenarios = ckpt.scenarios
     if not scenarios:
         raise DataError(f"--checkpoint {item}: the checkpoint does not record the scenarios it was trained on")
     if target in scenarios:
@@ -297,7 +292,7 @@ def transfer(
         checkpoint = run / "best.pt"
         if not finished(checkpoint, sources):
             train_recipe(cache, sources, run, config, epochs, finetune)
-        scored_on = trained_on(load_checkpoint(checkpoint))
+        scored_on = load_checkpoint(checkpoint).scenarios
     else:
         scored_on = given_checkpoint(str(checkpoint), checkpoint, target)
     params, fit = standstill_fit(cache, sources, run)

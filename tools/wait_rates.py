@@ -88,7 +88,7 @@ def decider(checkpoint: Path) -> tuple[Callable[[Samples], np.ndarray], list[str
         with torch.no_grad():
             return network(model, samples)[0].decided
 
-    return decide, [str(s) for s in ckpt.data.get("scenarios") or []]
+    return decide, ckpt.scenarios
 
 
 def trained_label(scenario: str, trained: list[str], known: list[str]) -> str:
