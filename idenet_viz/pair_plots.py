@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from idenet_infer.files import atomic_write
 from idenet_infer.layout import map_for
 from idenet_infer.layout import recording_name as recording_file_name
 from idenet_infer.pairs import rows_at
@@ -287,15 +289,20 @@ def animate_pair(
     frame_ms = tracks.frame_interval_ms * skip
     path = Path(path)
     writer = PillowWriter(fps=1000.0 / frame_ms)
-    with writer.saving(fig, str(path), dpi):
-        for step in range(0, len(result.frames), skip):
-            for v, box in enumerate(boxes):
-                box.set_xy(scene.corners(v, step))
-            link.set_data(scene.x[:, step], scene.y[:, step])
-            link.set(**_connector_style(colours[step]))
-            for cursor in cursors:
-                cursor.set_xdata([result.frames[step]] * 2)
-            writer.grab_frame()
+    with tempfile.TemporaryDirectory() as staging:  # Pillow writes by file name: staged, then written atomically
+        staged = Path(staging) / "pair.gif"
+        with writer.saving(fig, str(staged), dpi):
+            for step in range(0, len(result.frames), skip):
+                for v, box in enumerate(boxes):
+                    box.set_xy(scene.corners(v, step))
+                link.set_data(scene.x[:, step], scene.y[:, step])
+                link.set(**_connector_style(colours[step]))
+                for cursor in cursors:
+                    cursor.set_xdata([result.frames[step]] * 2)
+                writer.grab_frame()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(path) as fh:
+            fh.write(staged.read_bytes())
     return path
 
 

@@ -96,6 +96,39 @@ def test_pair_picture_and_gif(tmp_path, monkeypatch):
     assert_drawn(written[1], min_bytes=20_000)
 
 
+def test_a_picture_or_gif_that_fails_midway_leaves_the_old_file_and_no_temporary_one(tmp_path, monkeypatch):
+    from matplotlib.animation import PillowWriter
+
+    monkeypatch.setattr(pair_plots, "MAX_GIF_FRAMES", 8)
+    tracks = tracks_from_columns(scenes.crossing(), source="x.csv")
+    result = fake_result(tracks)
+    for name in ("1-2.png", "1-2.gif"):
+        (tmp_path / name).write_bytes(b"the old picture")
+    calls = []
+
+    def fails_on_the_third_frame(self, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("disk full")
+        return real_grab(self, **kwargs)
+
+    real_grab = PillowWriter.grab_frame
+    monkeypatch.setattr(PillowWriter, "grab_frame", fails_on_the_third_frame)
+    with pytest.raises(RuntimeError, match="disk full"):
+        pair_plots.animate_pair(tracks, result, tmp_path / "1-2.gif")
+    import matplotlib.figure
+
+    def savefig_fails(self, fh, **kwargs):
+        fh.write(b"half a picture")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig_fails)
+    with pytest.raises(OSError, match="disk full"):
+        pair_plots.plot_pair(tracks, result, tmp_path / "1-2.png")
+    old = {name: b"the old picture" for name in ("1-2.png", "1-2.gif")}
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == old  # and no temporary file beside them
+
+
 def write_osm(path, ways: dict[str, list[np.ndarray]]) -> None:
     """A tiny Lanelet2 map: per ``type`` tag, line strings given in metres (about 111 km per degree at the
     equator; exactness does not matter for a picture). Pairs of ``line_thin`` ways form lanelets."""
