@@ -10,8 +10,9 @@ better than either. The average keeps the first checkpoint's configuration, type
 metrics; its calibration, when offset, type temperature and those metrics are stale until ``--finalize``
 refits and rescores them on validation, so what marks a finished run (and its epoch and time) is dropped.
 The checkpoints must have one architecture, one model configuration and frame interval (but for what the
-finalize step refits: :data:`REFITTED`) and name their types in one order (a what head whose types came
-out permuted would be averaged across types). ``--out`` must be a new ``.pt`` file, none of the inputs.
+finalize step refits: :data:`~idenet_train.model.FITTED_AFTER_TRAINING`) and name their types in one order
+(a what head whose types came out permuted would be averaged across types). ``--out`` must be a new ``.pt``
+file, none of the inputs.
 """
 
 from __future__ import annotations
@@ -26,28 +27,17 @@ sys.path.insert(0, str(REPO))
 from idenet_cli._options import check_not_input, check_writable  # noqa: E402
 
 from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
+from idenet_train.model import FITTED_AFTER_TRAINING  # noqa: E402
 from tools._cli import interruptible  # noqa: E402
-
-#: The model configuration's fields that ``idenet train --finalize`` fits anew on validation
-#: (``idenet_train.train.finalize``): the whether calibration and threshold, the type temperature and the
-#: when offset. They may differ between the averaged checkpoints; every other field must agree.
-REFITTED = (
-    "whether_scale",
-    "whether_bias",
-    "whether_knots",
-    "whether_values",
-    "whether_threshold",
-    "what_temperature",
-    "when_offset",
-)
 
 
 def config_difference(first: Checkpoint, other: Checkpoint) -> tuple[str, object, object] | None:
-    """The first field of the model configuration (:data:`REFITTED` aside), or the frame interval, in which
-    ``other`` differs from ``first``: (field, other's value, first's value); None where they agree."""
+    """The first field of the model configuration (those the finalize step refits aside:
+    :data:`~idenet_train.model.FITTED_AFTER_TRAINING`), or the frame interval, in which ``other`` differs from
+    ``first``: (field, other's value, first's value); None where they agree."""
     a, b = first.config.to_dict(), other.config.to_dict()
     for key in sorted(set(a) | set(b)):
-        if key not in REFITTED and a.get(key) != b.get(key):
+        if key not in FITTED_AFTER_TRAINING and a.get(key) != b.get(key):
             return f"model config {key}", b.get(key), a.get(key)
     if first.frame_interval_ms != other.frame_interval_ms:
         return "frame_interval_ms", other.frame_interval_ms, first.frame_interval_ms
