@@ -28,11 +28,7 @@ def check_writable(path: Path, option: str, suffixes: Sequence[str], *, make_fol
         raise ValueError(f"{option} {path}: is a folder, not a file")
     if path.suffix.lower() not in suffixes:
         raise ValueError(f"{option} {path}: the file name must end in {' or '.join(suffixes)}")
-    parent = path.parent
-    if make_folder:
-        parent = _nearest_existing(parent)
-        if not parent.is_dir():
-            raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+    parent = _nearest_existing(path.parent) if make_folder else path.parent
     if not parent.is_dir():
         raise ValueError(f"{option} {path}: {why_not_a_folder(parent)}")
     if not os.access(parent, os.W_OK):
@@ -66,7 +62,7 @@ def check_folder_output(path: Path, option: str) -> None:
         raise ValueError(f"{option} {path}: is a file, not a folder")
     parent = _nearest_existing(path.parent)
     if not parent.is_dir():
-        raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+        raise ValueError(f"{option} {path}: {why_not_a_folder(parent)}")
 
 
 def why_not_a_folder(path: Path) -> str:
