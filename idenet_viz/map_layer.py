@@ -62,12 +62,8 @@ def off_map_share(map_path: str | os.PathLike, x, y) -> float:
     cells = np.unique(np.floor(np.concatenate(dense) / _CELL_M).astype(np.int64), axis=0)
     near = {(int(i + di), int(j + dj)) for i, j in cells for di in (-2, -1, 0, 1, 2) for dj in (-2, -1, 0, 1, 2)}
     ci, cj = (np.floor(np.asarray(v, dtype=np.float64) / _CELL_M).astype(np.int64) for v in (x, y))
-    keys = set(zip(ci.tolist(), cj.tolist(), strict=True))
-    off = {k for k in keys if k not in near}
-    if not off:
-        return 0.0
-    lookup = np.array([(i, j) in off for i, j in zip(ci.tolist(), cj.tolist(), strict=True)])
-    return float(lookup.mean())
+    off = [(i, j) not in near for i, j in zip(ci.tolist(), cj.tolist(), strict=True)]
+    return float(np.mean(off))
 
 
 def draw_map(ax, map_path: str | os.PathLike) -> list:
