@@ -14,7 +14,9 @@ from ._options import DEFAULT_CACHE, CacheOption
 
 
 def train(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Run folder: metrics.jsonl, best.pt, last.pt.")],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Run folder: metrics.jsonl, best.pt, last.pt; a new one (or --resume).")
+    ],
     data: CacheOption = DEFAULT_CACHE,
     scenario: Annotated[
         list[str] | None,
@@ -75,7 +77,7 @@ def train(
     """
     from idenet_infer.layout import short_name
     from idenet_train.cache import load_split, resolve_cache, resolve_scenarios
-    from idenet_train.train import data_info, preset
+    from idenet_train.train import RUN_FILES, data_info, preset
     from idenet_train.train import train as run_training
 
     for flag, what, asked in (("--without", "inputs", without), ("--hidden", "width", hidden)):
@@ -84,6 +86,14 @@ def train(
                 fail(f"{flag} sets the {what} of a new model; {option} keeps its checkpoint's {what}")
     from ._options import check_folder_output
 
+    if resume and not (out / "last.pt").is_file():
+        fail(f"--resume: {out / 'last.pt'} does not exist")
+    held = [name for name in RUN_FILES if (out / name).exists()]
+    if held and not (resume or finalize):  # a forgotten --resume would overwrite hours of training
+        fail(
+            f"--out {out} already holds a training run ({', '.join(held)}): continue it with --resume, "
+            "or train into a new folder"
+        )
     with user_errors():
         check_folder_output(out, "--out")
         cfg = preset(config)
@@ -96,8 +106,6 @@ def train(
         train_set, val_set = load_split(cache, names, "train"), load_split(cache, names, "val")
     if lr is not None and not math.isfinite(lr):
         fail(f"--lr {lr}: the learning rate must be a finite number")
-    if resume and not (out / "last.pt").is_file():
-        fail(f"--resume: {out / 'last.pt'} does not exist")
     cfg = replace(
         cfg,
         epochs=epochs or cfg.epochs,

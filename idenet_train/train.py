@@ -9,9 +9,10 @@ The training split holds every co-present pair. Each epoch draws every positive 
 ``hard_distance_m`` of each other), so the network meets the near misses users' recordings are full of;
 the resulting prior is corrected afterwards by calibration on every validation pair.
 
-The run directory holds ``metrics.jsonl`` (one line per epoch), ``best.pt`` (best validation every-pair
-F1 + when IoU@0.6 accuracy, type names set, the when head's offset and the whether calibration fitted on
-validation) and ``last.pt`` (for ``resume``).
+The run directory holds ``metrics.jsonl`` (one line per epoch, rewritten whole and atomically after each
+epoch, so a run stopped at any moment leaves whole lines, each epoch once), ``best.pt`` (best validation
+every-pair F1 + when IoU@0.6 accuracy, type names set, the when head's offset and the whether calibration
+fitted on validation) and ``last.pt`` (for ``resume``).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from idenet_infer.files import atomic_write
 from idenet_train.batching import bucketed_batches, lengths_of, make_batch
 from idenet_train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from idenet_train.dataset import balanced_index
@@ -49,6 +51,9 @@ from idenet_train.model import PRESETS, IDENet, ModelConfig
 #: The rotation weight then has to exceed the gain of a confident but orientation-dependent type (kinematic
 #: types are invariant by construction and skip it). The trajectory loss of normalised positions is about
 #: 1e-4: at weight 1 its gradient still moves the what head, and stays far below the when loss's on p_when.
+#: What a run folder holds: ``idenet train`` refuses to start a new run over them (``--resume`` continues it).
+RUN_FILES = ("best.pt", "last.pt", "metrics.jsonl")
+
 SMALL_WEIGHTS = LossWeights(traj=1.0, uncertainty=0.233, rotation=1.0)
 
 
@@ -266,8 +271,6 @@ def train(
         torch.set_rng_state(state["torch_rng"])
         start_epoch, best_score, best_epoch = state["epoch"], state["best_score"], state["best_epoch"]
         elapsed, history = state["seconds"], state["history"]
-    elif log_path.exists():
-        log_path.unlink()
     data = data_info or {}
     t0 = time.perf_counter() - elapsed
     for epoch in range(start_epoch, cfg.epochs):
@@ -301,8 +304,8 @@ def train(
             "val": val,
         }
         history.append(record)
-        with log_path.open("a") as f:
-            f.write(json.dumps(record) + "\n")
+        with atomic_write(log_path, "w") as f:  # the whole history: no torn line, no epoch twice on resume
+            f.writelines(json.dumps(r) + "\n" for r in history)
         if cfg.types_only or validation_score(val) > best_score:
             best_score, best_epoch = validation_score(val), epoch + 1
             save_checkpoint(out_dir / "best.pt", _checkpoint(model, cfg, data, {"val": val, "epoch": epoch + 1}))

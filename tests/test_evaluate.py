@@ -203,6 +203,18 @@ def test_user_mistakes_give_one_line_errors(cache, args, message):
     assert "Traceback" not in result.output
 
 
+@pytest.mark.parametrize("held", ["best.pt", "last.pt", "metrics.jsonl"])
+def test_train_into_a_folder_holding_a_run_is_refused_and_leaves_it_alone(cache, tmp_path, held):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / held).write_bytes(b"hours of training")
+    result = _cli("train", "--data", str(cache), "--scenario", "FT", "--out", str(out), "--epochs", "1")
+    assert result.exit_code == 1
+    assert f"already holds a training run ({held}): continue it with --resume" in result.output
+    assert "Traceback" not in result.output
+    assert [p.name for p in out.iterdir()] == [held] and (out / held).read_bytes() == b"hours of training"
+
+
 def test_train_without_an_input_trains_a_model_that_does_not_read_it(cache, tmp_path):
     out = tmp_path / "no-path"
     result = _cli(

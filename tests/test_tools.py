@@ -330,6 +330,24 @@ def test_transfer_reports_the_scenarios_the_scored_checkpoint_was_trained_on(cac
     assert "**held out MA, trained on FT**" in md.read_text()
 
 
+def test_transfer_resumes_a_stopped_stage_and_refuses_one_on_other_scenarios(tmp_path, monkeypatch):
+    import subprocess
+
+    import tools.transfer
+    from idenet_train.cache import DataError
+
+    calls = []
+    monkeypatch.setattr(subprocess, "call", lambda argv, env: calls.append(argv) or 0)
+    run = tmp_path / "MA"
+    tools.transfer.train_run(tmp_path, [GL, FT], run, "small", None)  # nothing there yet: a new run
+    _checkpoint(run / "last.pt", [FT, GL], finished=False)  # stopped in its third epoch, say
+    tools.transfer.train_run(tmp_path, [GL, FT], run, "small", None)
+    assert "--resume" not in calls[0] and "--resume" in calls[1]
+    with pytest.raises(DataError, match="a stopped run trained on FT, GL, not on GL, MA"):
+        tools.transfer.train_run(tmp_path, [GL, MA], run, "small", None)
+    assert len(calls) == 2
+
+
 def test_transfer_interrupted_exits_130_saying_what_is_kept(cache3, tmp_path, capsys, monkeypatch):
     import tools.transfer
     from tools.transfer import main

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -104,6 +105,28 @@ def test_resume_after_an_interruption_reaches_the_same_weights(data, tmp_path, t
     full = load_checkpoint(two_epochs[0] / "last.pt").model.state_dict()
     after = load_checkpoint(tmp_path / "last.pt").model.state_dict()
     assert all(torch.equal(full[k], after[k]) for k in full)
+
+
+def test_a_run_stopped_after_its_log_line_logs_each_epoch_once_when_resumed(data, tmp_path, monkeypatch):
+    import idenet_train.train as train_module
+
+    real_save, saves = train_module.save_checkpoint, []
+
+    def stop_before_last_of_epoch_two(path, ckpt):
+        saves.append(path.name)
+        if saves.count("last.pt") == 2:  # epoch 2's log line is written, its last.pt is not
+            raise KeyboardInterrupt
+        real_save(path, ckpt)
+
+    monkeypatch.setattr(train_module, "save_checkpoint", stop_before_last_of_epoch_two)
+    with pytest.raises(KeyboardInterrupt):
+        train(*data, TINY, tmp_path, progress=False)
+    log = tmp_path / "metrics.jsonl"
+    assert [json.loads(line)["epoch"] for line in log.read_text().splitlines()] == [1, 2]
+    monkeypatch.setattr(train_module, "save_checkpoint", real_save)
+    train(*data, TINY, tmp_path, resume=True, progress=False)  # epoch 2 again, from epoch 1's last.pt
+    assert [json.loads(line)["epoch"] for line in log.read_text().splitlines()] == [1, 2]
+    assert not list(tmp_path.glob(".*.tmp"))
 
 
 def test_resume_keeps_the_scales_fitted_when_the_run_started(data, tmp_path):

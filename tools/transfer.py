@@ -9,7 +9,7 @@ For each held-out scenario X: the shipped model's two-stage recipe on the other 
 ``idenet train --scenario <the other four>`` in its own process: ``--out OUT/X/stage1``, then ``--init
 OUT/X/stage1/best.pt --epochs 5 --lr 1e-3 --seed 1 --out OUT/X`` (:class:`FineTune`; ``--finetune-epochs 0``
 trains the first stage alone into OUT/X). Training is skipped where ``--checkpoint X=PATH`` names an existing
-run or OUT/X/best.pt is a finished run's (a stopped run is trained again); a kept run trained on other
+run or OUT/X/best.pt is a finished run's (a stopped run is resumed); a kept run trained on other
 scenarios than the other four, or a given one that saw X, is refused, and the tables name the scenarios the
 scored checkpoint was trained on; ``transfer.json`` records how it was trained. Then the standstill heuristic
 fitted on the training recordings of the other four only, and :func:`idenet_train.baselines.baseline_table` on
@@ -56,7 +56,7 @@ from tools._cli import interruptible  # noqa: E402
 
 #: What an interrupted run leaves: the child runs and the heuristic's fits write their files atomically.
 KEPT = (
-    "finished runs and heuristic fits under --out are kept (a stopped stage is trained again); "
+    "finished runs and heuristic fits under --out are kept (a stopped stage is resumed); "
     "rerun the same command to go on; --results was not written"
 )
 
@@ -95,8 +95,19 @@ def train_run(
     lr: float | None = None,
     seed: int | None = None,
 ) -> None:
-    """``idenet train`` on ``scenarios`` in a child process (its own memory, its progress on stderr)."""
+    """``idenet train`` on ``scenarios`` in a child process (its own memory, its progress on stderr); a run
+    stopped in ``out`` on the same scenarios is resumed from its ``last.pt``, one on others refused."""
     args = ["train", "--data", str(cache), "--config", config, "--out", str(out)]
+    if (out / "last.pt").is_file():
+        from idenet_train.checkpoint import load_checkpoint
+
+        stopped = load_checkpoint(out / "last.pt").scenarios
+        if sorted(stopped) != sorted(scenarios):
+            raise DataError(
+                f"{out}: a stopped run trained on {names_of(stopped)}, not on {names_of(scenarios)}; "
+                "give another --out, or remove it to train again"
+            )
+        args.append("--resume")
     args += [a for s in scenarios for a in ("--scenario", s)]
     for option, value in (("--epochs", epochs), ("--init", init), ("--lr", lr), ("--seed", seed)):
         if value is not None:
@@ -125,7 +136,7 @@ def train_recipe(
 
 def finished(checkpoint: Path, sources: list[str] | None = None) -> bool:
     """Whether ``checkpoint`` is a finished run's best (:func:`idenet_train.train.finalized`). A stopped run
-    is trained again, not fine-tuned from or scored. Given ``sources``, a finished run trained on other
+    is resumed (:func:`train_run`), not fine-tuned from or scored. Given ``sources``, a finished run trained on other
     scenarios (another cache, another held-out scenario) is refused (:class:`DataError`), not reused."""
     from idenet_train.checkpoint import load_checkpoint
     from idenet_train.train import finalized
