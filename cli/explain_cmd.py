@@ -21,7 +21,11 @@ def explain(
     pair: Annotated[str, typer.Option("--pair", help="The two track ids, A-B.")],
     map_file: Annotated[
         Path | None,
-        typer.Option("--map", help="Lanelet2 map for the stop rule (default: the scenario's, in the dataset layout)."),
+        typer.Option(
+            "--map",
+            help="Lanelet2 .osm map for the stop rule, or an Argoverse 2 .json (no stop lines) for the picture "
+            "(default: found in the dataset's layout).",
+        ),
     ] = None,
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Also draw the reading to this image (viz extra).")

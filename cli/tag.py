@@ -50,7 +50,8 @@ HELP = (
     "for each of the --pairs given: the map, both trajectories coloured by interaction type, and a timeline "
     "of the probabilities with the predicted window (and the rules' window when the map is known). The map "
     "is found when the recording sits in the dataset's layout (recorded_trackfiles/<scenario>/ beside "
-    "maps/<scenario>.osm), or given with --map. --gif adds an animation per pair; it is slow, about 25 s "
+    "maps/<scenario>.osm; an Argoverse 2 scenario_<id>.parquet beside its log_map_archive_<id>.json), or "
+    "given with --map. --gif adds an animation per pair; it is slow, about 25 s "
     "per pair, so combine it with --pairs.\n\n"
     "Folders: when RECORDING is a folder (the dataset root or any folder of track files, searched "
     "recursively), every recording is tagged into one --out table (.csv, .json, or .parquet with pip install "
@@ -175,9 +176,13 @@ def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
     map_path = options.map_path or map_for(tracks.source)
     windows = None
     if map_path is not None and chosen:
+        from idenet_train.maps import is_argoverse2_map
         from idenet_viz.map_layer import WRONG_MAP_SHARE, off_map_share
 
-        off = off_map_share(map_path, tracks.x, tracks.y)
+        # an Argoverse 2 map is cropped around its scenario and its tracks run off the edges (on the real
+        # one here 9 % of all positions, 20 % of moving vehicles'): the share tells only INTERACTION's
+        # maps, which share one frame, apart
+        off = 0.0 if is_argoverse2_map(map_path) else off_map_share(map_path, tracks.x, tracks.y)
         if off > WRONG_MAP_SHARE:
             _say(f"warning: {off:.0%} of the positions lie off the lanes of {map_path}: is it this recording's map?")
         windows = rule_windows(tracks, [(p.track_id_1, p.track_id_2) for p in chosen], map_path)
@@ -303,7 +308,9 @@ def tag(
     map_path: Annotated[
         Path | None,
         typer.Option(
-            "--map", metavar="MAP.osm", help="Lanelet2 map for --plot (default: found in the dataset's layout)."
+            "--map",
+            metavar="MAP",
+            help="Lanelet2 .osm or Argoverse 2 .json map for --plot (default: found in the dataset's layout).",
         ),
     ] = None,
     gif: Annotated[

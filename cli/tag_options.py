@@ -33,6 +33,10 @@ class TagOptions:
     list_what: str | None = None
 
 
+#: Suffixes ``--plot`` refuses for a new folder: whoever gives one expects a single picture file.
+PICTURE_SUFFIXES = frozenset({".png", ".pdf", ".svg", ".jpg", ".jpeg", ".gif"})
+
+
 def build_options(
     recording: Path,
     out: Path | None,
@@ -117,6 +121,8 @@ def _check_file(options: TagOptions) -> None:
         return
     if plot.exists() and not plot.is_dir():
         raise ValueError(f"--plot {plot}: is a file, not a folder")
+    if not plot.exists() and plot.suffix.lower() in PICTURE_SUFFIXES:  # a new folder named like a picture
+        raise ValueError(f"--plot {plot}: names a folder for one picture per pair; give it no {plot.suffix} suffix")
     if not plot.parent.is_dir():
         raise ValueError(f"--plot {plot}: {why_not_a_folder(plot.parent)}")
     if map_path is not None and not map_path.is_file():

@@ -23,6 +23,8 @@ TRACKS, MAPS = "recorded_trackfiles", "maps"
 TRACK_SUFFIXES = (".csv", ".csv.gz")
 #: Argoverse 2 scenarios (``scenario_<id>.parquet``); other ``.parquet`` files (an events table) are not tracks.
 AV2_PREFIX, AV2_SUFFIX = "scenario_", ".parquet"
+#: An Argoverse 2 scenario's vector map, beside it: ``log_map_archive_<id>.json``.
+AV2_MAP_PREFIX = "log_map_archive_"
 _RECORDING = re.compile(r"^vehicle_tracks_(\d+)\.csv(\.gz)?$")
 
 
@@ -121,8 +123,12 @@ def map_path(root: Path, scenario: str) -> Path | None:
 
 def map_for(track_file: str | os.PathLike) -> Path | None:
     """The map of a recording in the dataset's layout (``ROOT/recorded_trackfiles/<scenario>/...`` next to
-    ``ROOT/maps/<scenario>.osm``), or None when the recording is elsewhere or the map is missing."""
+    ``ROOT/maps/<scenario>.osm``; an Argoverse 2 ``scenario_<id>.parquet`` beside its
+    ``log_map_archive_<id>.json``), or None when the recording is elsewhere or the map is missing."""
     path = Path(track_file)
+    if path.name.startswith(AV2_PREFIX) and path.name.endswith(AV2_SUFFIX):
+        archive = path.with_name(f"{AV2_MAP_PREFIX}{path.name[len(AV2_PREFIX) : -len(AV2_SUFFIX)]}.json")
+        return archive if archive.is_file() else None
     if len(path.parents) < 3 or path.parents[1].name != TRACKS:
         return None
     return map_path(path.parents[2], path.parent.name)

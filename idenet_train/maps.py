@@ -1,5 +1,6 @@
 """Lanelet2 maps of the INTERACTION scenarios: stop lines (for the stop-sign labelling rule) and lane
-boundaries (for plots).
+boundaries (for plots); and Argoverse 2 vector maps (``log_map_archive_<id>.json``), which hold lanes but
+no stop lines, so on them the stop rule labels nothing.
 
 The dataset's ``.osm`` maps store lat/lon around (0, 0); projecting them with
 ``UtmProjector(Origin(0, 0))`` gives exactly the metric frame of the track files, so map and tracks can be
@@ -167,15 +168,19 @@ def load_map(path: str | os.PathLike, *, yield_signs: bool = False) -> ScenarioM
       or pedestrian-marking lines, not at ``stop_line`` ways), and with ``yield_signs`` also of yield signs;
     * where such an element has no reference line, the end of each of its yielding lanelets.
 
+    A ``.json`` file is read as an Argoverse 2 vector map (:func:`load_argoverse2_map`) instead.
+
     Raises :class:`MapError` (naming the file) for a file Lanelet2 cannot parse, ``FileNotFoundError`` for a
     missing one. A map without stop positions is valid: the stop rule then labels nothing.
     """
-    import lanelet2  # a train extra: imported here so that the labelling rules import without it
-    from lanelet2.projection import UtmProjector
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such map file")
+    if is_argoverse2_map(path):
+        return load_argoverse2_map(path)
+    import lanelet2  # a train extra: imported here so that the labelling rules import without it
+    from lanelet2.projection import UtmProjector
+
     try:
         lmap = lanelet2.io.load(str(path), UtmProjector(lanelet2.io.Origin(0, 0)))
     except RuntimeError as err:
@@ -214,6 +219,46 @@ def load_map(path: str | os.PathLike, *, yield_signs: bool = False) -> ScenarioM
                 bounds[ls.id] = Polyline(id=int(ls.id), kind=tag(ls, "type"), points=points(ls))
     boundaries = tuple(bounds[i] for i in sorted(bounds))
     return ScenarioMap(source=str(path), stop_zones=stops, lane_boundaries=boundaries)
+
+
+def is_argoverse2_map(path: str | os.PathLike) -> bool:
+    """Whether ``path`` names an Argoverse 2 vector map (``.json``) rather than a Lanelet2 one."""
+    return Path(path).suffix.lower() == ".json"
+
+
+#: Argoverse 2 lane marking types that are no painted line (drawn as virtual boundaries).
+AV2_UNMARKED = frozenset({"NONE", "UNKNOWN"})
+
+
+def load_argoverse2_map(path: str | os.PathLike) -> ScenarioMap:
+    """An Argoverse 2 ``log_map_archive_<id>.json`` in its scenario's city frame (the tracks' own): each
+    lane segment's left and right boundaries (kind: the marking type in lower case, ``virtual`` where
+    unmarked) and each drivable area's outline (``road_border``). The format holds no stop lines or signs,
+    so ``stop_zones`` is empty. Raises :class:`MapError` naming the file for anything else."""
+    import json
+
+    path = Path(path)
+    try:
+        archive = json.loads(path.read_bytes())
+        lanes, areas = archive["lane_segments"], archive["drivable_areas"]
+
+        def points(line: list) -> np.ndarray:
+            return np.array([(float(p["x"]), float(p["y"])) for p in line], dtype=np.float64).reshape(-1, 2)
+
+        bounds: list[Polyline] = []
+        for lane in lanes.values():
+            for side in ("left", "right"):
+                mark = str(lane[f"{side}_lane_mark_type"])
+                kind = "virtual" if mark in AV2_UNMARKED else mark.lower()
+                bounds.append(Polyline(id=int(lane["id"]), kind=kind, points=points(lane[f"{side}_lane_boundary"])))
+        for area in areas.values():
+            outline = points(area["area_boundary"])
+            closed = np.concatenate([outline, outline[:1]]) if len(outline) else outline
+            bounds.append(Polyline(id=int(area["id"]), kind="road_border", points=closed))
+    except (ValueError, TypeError, KeyError, AttributeError) as err:  # JSON, a missing key, a bad value
+        reason = f"missing {err}" if isinstance(err, KeyError) else str(err).splitlines()[0][:120]
+        raise MapError(f"{path}: not an Argoverse 2 map archive ({reason})") from None
+    return ScenarioMap(source=str(path), stop_zones=(), lane_boundaries=tuple(bounds))
 
 
 def stop_sources(stop_zones: tuple[StopZone, ...] | list[StopZone]) -> dict[str, int]:

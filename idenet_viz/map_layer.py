@@ -1,4 +1,5 @@
-"""The Lanelet2 map under a pair picture: lane boundaries and stop lines, read with ``idenet_train.maps``.
+"""The map under a pair picture (Lanelet2, or Argoverse 2): lane boundaries and stop lines, read with
+``idenet_train.maps``.
 
 Maps are cached per file because one recording's pairs all share a map and parsing an ``.osm`` costs far
 more than drawing it.
@@ -25,12 +26,13 @@ def load_scenario_map(path: str | os.PathLike):  # -> idenet_train.maps.Scenario
 
 @lru_cache(maxsize=8)
 def _load(path: str):
-    try:
-        import lanelet2  # noqa: F401  (load_map needs it; fail here with the install hint)
-    except ImportError:
-        raise ImportError(MAP_HINT) from None
-    from idenet_train.maps import load_map
+    from idenet_train.maps import is_argoverse2_map, load_map
 
+    if not is_argoverse2_map(path):  # an Argoverse 2 map is JSON: no lanelet2 needed
+        try:
+            import lanelet2  # noqa: F401  (load_map needs it; fail here with the install hint)
+        except ImportError:
+            raise ImportError(MAP_HINT) from None
     return load_map(path)
 
 

@@ -1,8 +1,10 @@
-"""Tiny Lanelet2 maps written by the tests, in the dataset's convention (lat/lon around (0, 0), projected
-with ``UtmProjector(Origin(0, 0))`` to the tracks' metres): what :func:`idenet_train.maps.load_map` reads."""
+"""Tiny maps written by the tests: Lanelet2 maps in the dataset's convention (lat/lon around (0, 0), projected
+with ``UtmProjector(Origin(0, 0))`` to the tracks' metres), and Argoverse 2 map archives (JSON in the
+tracks' own frame): what :func:`idenet_train.maps.load_map` reads."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -81,3 +83,31 @@ def right_of_way_stop_sign(path: Path, sign: str = "usR1-1", ref_line: str = "vi
         subtype="right_of_way",
     )
     return osm.write(path)
+
+
+def argoverse2_archive(
+    path: Path, lanes: list[tuple[np.ndarray, np.ndarray, str, str]], areas: list[np.ndarray]
+) -> Path:
+    """An Argoverse 2 ``log_map_archive_*.json``: one lane segment per ``(left, right, left_mark, right_mark)``
+    ([K, 2] boundaries in metres, marking types such as ``SOLID_WHITE`` or ``NONE``) and one drivable area
+    per open outline ([K, 2]); what the format holds beyond that is left out."""
+
+    def line(points: np.ndarray) -> list[dict]:
+        return [{"x": float(x), "y": float(y), "z": 0.0} for x, y in points]
+
+    segments = {
+        str(100 + i): {
+            "id": 100 + i,
+            "left_lane_boundary": line(left),
+            "right_lane_boundary": line(right),
+            "left_lane_mark_type": left_mark,
+            "right_lane_mark_type": right_mark,
+            "lane_type": "VEHICLE",
+            "is_intersection": False,
+        }
+        for i, (left, right, left_mark, right_mark) in enumerate(lanes)
+    }
+    drivable = {str(900 + i): {"id": 900 + i, "area_boundary": line(a)} for i, a in enumerate(areas)}
+    archive = {"lane_segments": segments, "drivable_areas": drivable, "pedestrian_crossings": {}}
+    path.write_text(json.dumps(archive))
+    return path

@@ -102,6 +102,21 @@ def test_map_is_found_in_the_dataset_layout_and_brings_the_rule_windows(
     assert f"warning: 100% of the positions lie off the lanes of {elsewhere}: is it this" in result.stderr
 
 
+def test_an_argoverse2_scenario_is_drawn_on_the_map_archive_beside_it(tmp_path: Path) -> None:
+    from tests.osm_maps import argoverse2_archive
+    from tests.test_readers import write_av2
+
+    scenario = write_av2(tmp_path)  # the crossing scene: car 1 east along y = 0, car 2 north along x = 0
+    east = (np.array([[-70.0, 2.0], [40.0, 2.0]]), np.array([[-70.0, -2.0], [40.0, -2.0]]), "SOLID_WHITE", "NONE")
+    north = (np.array([[-2.0, -70.0], [-2.0, 40.0]]), np.array([[2.0, -70.0], [2.0, 40.0]]), "DASHED_WHITE", "NONE")
+    archive = argoverse2_archive(tmp_path / "log_map_archive_test.json", [east, north], [])
+    result = invoke(scenario, "--plot", tmp_path / "plots")
+    assert result.exit_code == 0, result.stderr
+    assert f"wrote 1 pictures of 1 pairs to {tmp_path / 'plots'} (map {archive})" in result.stderr
+    assert "warning" not in result.stderr
+    assert_png(tmp_path / "plots" / "1-2.png")
+
+
 def test_no_rule_windows_without_a_map(recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(idenet_viz.rule_windows, "rule_windows", lambda *a: pytest.fail("rule windows without a map"))
     assert invoke(recording, "--plot", tmp_path).exit_code == 0
@@ -114,6 +129,10 @@ def test_no_rule_windows_without_a_map(recording: Path, tmp_path: Path, monkeypa
         (["--plot", "{tmp}/no/plots"], "folder {tmp}/no does not exist"),
         (["--plot", "{rec}/plots"], "{rec} is a file, not a folder"),
         (["--plot", "{rec}"], "is a file, not a folder"),
+        (
+            ["--plot", "{tmp}/pair.png"],
+            "--plot {tmp}/pair.png: names a folder for one picture per pair; give it no .png",
+        ),
         (["--map", "{tmp}/missing.osm"], "--map and --gif belong to --plot DIR"),
         (["--gif"], "--map and --gif belong to --plot DIR"),
     ],

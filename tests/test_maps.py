@@ -1,15 +1,19 @@
-"""Maps: stop lines and lane boundaries from Lanelet2, in the tracks' metric frame."""
+"""Maps: stop lines and lane boundaries from Lanelet2 and Argoverse 2 archives, in the tracks' metric frame."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import osm_maps
 import pytest
 import scenes
 
+from idenet_infer.layout import map_for
 from idenet_infer.tracks import load_tracks, tracks_from_columns
 from idenet_train.labels import POSITIVE, RULE_BOTH, LabelConfig, label_pairs
 from idenet_train.maps import MapError, StopZone, distance_to_stop_line, load_map, stop_sources
+from tests.test_readers import AV2, AV2_SCENARIO
 
 
 def _map(data_root, scenario):
@@ -130,3 +134,54 @@ def test_distance_to_stop_line_along_heading():
     dist, which = distance_to_stop_line([zone], x, y, psi)
     np.testing.assert_allclose(dist, [4.0, np.inf, np.inf, np.inf])
     np.testing.assert_array_equal(which, [0, -1, -1, -1])
+
+
+def test_an_argoverse2_map_archive_gives_its_lane_boundaries_and_outlines_and_no_stop_lines(tmp_path):
+    left, right = np.array([[0.0, 2.0], [50.0, 2.0]]), np.array([[0.0, -2.0], [50.0, -2.0]])
+    area = np.array([[0.0, -5.0], [50.0, -5.0], [50.0, 5.0], [0.0, 5.0]])
+    path = osm_maps.argoverse2_archive(
+        tmp_path / "log_map_archive_x.json", [(left, right, "SOLID_WHITE", "NONE")], [area]
+    )
+    scenario_map = load_map(path)  # no lanelet2 needed: the archive is JSON
+    assert scenario_map.stop_zones == ()  # the format has no stop lines: the stop rule labels nothing here
+    assert [b.kind for b in scenario_map.lane_boundaries] == ["solid_white", "virtual", "road_border"]
+    np.testing.assert_array_equal(scenario_map.lane_boundaries[0].points, left)
+    np.testing.assert_array_equal(scenario_map.lane_boundaries[2].points, np.concatenate([area, area[:1]]))  # closed
+
+
+@pytest.mark.parametrize(
+    ("content", "reason"),
+    [
+        ("{not json", "not an Argoverse 2 map archive (Expecting"),
+        ('{"lane_segments": {}}', "not an Argoverse 2 map archive (missing 'drivable_areas')"),
+    ],
+)
+def test_a_json_that_is_no_argoverse2_map_archive_is_one_error_naming_the_file(tmp_path, content, reason):
+    path = tmp_path / "other.json"
+    path.write_text(content)
+    with pytest.raises(MapError, match=r"other\.json: " + re.escape(reason)):
+        load_map(path)
+
+
+def test_an_argoverse2_scenario_finds_the_map_archive_beside_it(tmp_path):
+    scenario = tmp_path / "scenario_abc.parquet"
+    scenario.write_bytes(b"")
+    assert map_for(scenario) is None
+    archive = osm_maps.argoverse2_archive(tmp_path / "log_map_archive_abc.json", [], [])
+    assert map_for(scenario) == archive
+
+
+@pytest.mark.skipif(not AV2_SCENARIO.is_file(), reason=f"Argoverse 2 scenario not found at {AV2}")
+def test_the_real_argoverse2_map_lies_under_its_scenario():
+    pytest.importorskip("pyarrow")
+    from idenet_viz.map_layer import off_map_share
+
+    scenario = AV2_SCENARIO
+    path = map_for(scenario)
+    assert path == AV2 / scenario.name.replace("scenario_", "log_map_archive_").replace(".parquet", ".json")
+    kinds = [b.kind for b in load_map(path).lane_boundaries]
+    assert (len(kinds), kinds.count("virtual"), kinds.count("road_border")) == (144, 92, 2)
+    tracks = load_tracks(scenario)
+    # cropped around the scenario: most positions lie on its lanes, but not all (the CLI does not check it)
+    assert off_map_share(path, tracks.x, tracks.y) == pytest.approx(0.088, abs=0.001)
+    assert off_map_share(path, tracks.x + 500.0, tracks.y) == 1.0
