@@ -197,11 +197,11 @@ def _pair_reductions(
         j = (T - first).long().clamp(max=T - 1)
         cost = torch.where(first > 0, arc[:, start:stop, 0] + arc1.gather(1, j), math.inf)  # [B,r]
         at = cost.argmin(dim=1, keepdim=True)
-        low = cost.gather(1, at).squeeze(1)
+        low = cost.gather(1, at)[:, 0]  # [:, 0], not squeeze(1): the export makes a squeeze of a dynamic axis an If
         better = low < best  # strictly: an earlier block keeps a tie, as the flattened argmin does
         best = torch.where(better, low, best)
-        best_i = torch.where(better, start + at.squeeze(1), best_i)
-        best_j = torch.where(better, j.gather(1, at).squeeze(1), best_j)
+        best_i = torch.where(better, start + at[:, 0], best_i)
+        best_j = torch.where(better, j.gather(1, at)[:, 0], best_j)
     return torch.stack([gap0, gap1], dim=-1), best, torch.stack([best_i, best_j], dim=1)
 
 

@@ -479,13 +479,13 @@ class IDENet(nn.Module):
         m = mask.unsqueeze(-1)
         mean_pool = (h * m).sum(1) / lengths.clamp(min=1).unsqueeze(-1)
         max_pool = h.masked_fill(~m, -1e4).amax(dim=1)
-        whether_logit = self.whether_head(torch.cat([mean_pool, max_pool], -1)).squeeze(-1)
+        whether_logit = self.whether_head(torch.cat([mean_pool, max_pool], -1))[..., 0]  # no If, as squeeze exports
         out = {
             "x": x,
             "features": h,
             "p_whether": self.calibrated(whether_logit),
             "whether_logit": whether_logit,
-            "p_when": torch.sigmoid(self.when_head(h) + cfg.when_offset).squeeze(-1) * mask,
+            "p_when": torch.sigmoid(self.when_head(h) + cfg.when_offset)[..., 0] * mask,
         }
         if cfg.types_from_kinematics:
             out["kinematics"] = kinematic_signature(raw[..., 0:2], raw[..., 2:4], mask)  # [B, T, 6]

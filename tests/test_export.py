@@ -94,6 +94,16 @@ def test_the_temporal_lstm_is_one_bidirectional_node_over_each_sequences_valid_l
     assert [n.op_type for n in onnx.load(DEFAULT_MODEL).graph.node].count("LSTM") == 1  # the shipped graph too
 
 
+def test_the_graph_branches_nowhere(exported: tuple[Path, Path]) -> None:
+    """A squeeze of an axis whose size the export cannot know becomes an If with a subgraph per call (three
+    in the path features' block loop, two in the heads); indexing the axis instead exports as one Gather."""
+    from tools.graph_nodes import op_types  # subgraphs included
+
+    assert op_types(onnx.load(exported[1]).graph).count("If") == 0
+    shipped = op_types(onnx.load(DEFAULT_MODEL).graph)
+    assert (shipped.count("If"), shipped.count("Loop")) == (0, 1)  # the loop over blocks of the pair's steps
+
+
 def test_metadata_carries_what_inference_needs(exported: tuple[Path, Path]) -> None:
     _, out = exported
     props = {p.key: p.value for p in onnx.load(out).metadata_props}

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -67,6 +68,7 @@ TOOLS = [
     "average_weights",
     "calibration_folds",
     "false_waits",
+    "graph_nodes",
     "label_changes",
     "label_diff",
     "seed_spread",
@@ -87,6 +89,35 @@ def test_every_tool_turns_ctrl_c_into_one_line_and_exit_130(tool, monkeypatch, c
     assert main() == 130
     err = capsys.readouterr().err
     assert err.startswith("interrupted: ") and err.count("\n") == 1 and "Traceback" not in err
+
+
+# -- graph_nodes ------------------------------------------------------------------------------------------------
+
+
+def test_graph_nodes_counts_the_loop_body_and_what_onnxruntime_leaves(capsys):
+    import onnx
+
+    from idenet_infer import DEFAULT_MODEL
+    from tools.graph_nodes import main, op_types
+
+    top = onnx.load(DEFAULT_MODEL).graph
+    loop = next(n for n in top.node if n.op_type == "Loop")
+    body = onnx.helper.get_attribute_value(next(a for a in loop.attribute if a.name == "body"))
+    assert len(op_types(top)) == len(top.node) + len(body.node) > len(top.node)
+    assert main([str(DEFAULT_MODEL)]) == 0
+    line = capsys.readouterr().out.strip()
+    exported, after = (int(w) for w in re.findall(r"(\d+) (?:nodes as exported|after)", line))
+    assert exported == len(op_types(top)) and 0 < after < exported  # the optimiser folds constants away
+
+
+def test_graph_nodes_refuses_a_file_that_is_no_graph_in_one_line(tmp_path, capsys):
+    from tools.graph_nodes import main
+
+    (tmp_path / "junk.onnx").write_text("not a graph")
+    assert main([str(tmp_path / "junk.onnx")]) == 1
+    _one_line_error(capsys, "junk.onnx: not a readable ONNX graph")
+    assert main([str(tmp_path / "missing.onnx")]) == 1
+    _one_line_error(capsys, "missing.onnx: no such file")
 
 
 # -- false_waits ------------------------------------------------------------------------------------------------
