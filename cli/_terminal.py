@@ -117,4 +117,4 @@ def summary(results: TagResults) -> None:
         seconds = f"{w.start_timestamp_ms / 1000:.1f}-{w.end_timestamp_ms / 1000:.1f}" if w else "-"
         pair = Text(f"{escaped(p.track_id_1)}-{escaped(p.track_id_2)}")  # from the file: no control chars, no markup
         table.add_row(pair, f"{p.p_interacting:.2f}", frames, seconds, p.pattern or "-")
-    console(False).print(table)
+    report_console().print(table)  # off a terminal whole: a long pattern is not cut at 80 columns

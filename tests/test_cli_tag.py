@@ -129,6 +129,15 @@ def test_summary_on_stdout_without_out(recording: Path) -> None:
     assert "15 pairs" in result.stdout and "interacting" in result.stdout
 
 
+def test_summary_off_a_terminal_keeps_long_cells_whole(tmp_path: Path) -> None:
+    scene = scenes.crossing(1.0)
+    long_ids = {"1": "car-" + "e" * 40, "2": "car-" + "n" * 40}  # a pair cell of 89 characters
+    scene["track_id"] = np.array([long_ids[str(i)] for i in scene["track_id"]])
+    result = invoke(scenes.write_csv(scene, tmp_path / "long.csv"))
+    assert result.exit_code == 0, result.stderr
+    assert f"{long_ids['1']}-{long_ids['2']}" in result.stdout  # rich would cut it at 80 columns
+
+
 def test_help_explains_outputs_and_gives_an_example() -> None:
     result = invoke("--help")
     assert result.exit_code == 0
