@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import socket
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -38,14 +39,40 @@ class TaggerActor:
         return path, tag_recording(self._tagger, Path(path), min_overlap_s, agent_types)
 
 
+#: Seconds a cluster's ``HOST:PORT`` may take to accept a connection before it counts as unreachable.
+CONNECT_TIMEOUT_S = 5.0
+
+
+def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """``ConnectionError`` naming ``address`` when nothing accepts a connection at its host and port.
+
+    Ray itself retries an unreachable head for minutes, printing a warning line every few seconds; a plain
+    TCP connect answers in at most ``timeout_s``. ``local`` and ``auto`` (and any form that is not
+    ``[ray://]HOST:PORT``) are left to Ray, which judges them quickly.
+    """
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if address in ("local", "auto") or not sep or not port.isdigit():
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as err:
+        reason = "timed out" if isinstance(err, TimeoutError) else (err.strerror or str(err))
+        raise ConnectionError(
+            f"Ray at {address}: nothing answers on {host}:{port} ({reason}); is the head running?"
+        ) from None
+
+
 def connect(address: str, workers: int) -> bool:
     """Join the cluster at ``address`` or, for ``"local"``, start a local Ray with ``workers`` CPUs.
 
     Returns whether this call started Ray (and so should shut it down); an already running Ray
-    (e.g. a notebook that called ``ray.init`` itself) is used as it is.
+    (e.g. a notebook that called ``ray.init`` itself) is used as it is. An address nothing answers at
+    fails in seconds (:func:`check_reachable`).
     """
     if ray.is_initialized():
         return False
+    check_reachable(address)
     if address == "local":
         ray.init(num_cpus=workers, include_dashboard=False, logging_level="ERROR")
     else:

@@ -35,6 +35,28 @@ def test_ray_mode_gives_exactly_the_rows_of_tagging_each_file_alone_and_reports_
     assert by_pair(read_events(out)) == by_pair(tagged_alone(model, files))
 
 
+def test_an_address_nothing_listens_at_fails_in_seconds_without_asking_ray(monkeypatch: pytest.MonkeyPatch):
+    import socket
+
+    import idenet_infer.ray as backend
+
+    def never(*args, **kwargs):
+        raise AssertionError("ray.init retries an unreachable head for minutes, a warning every few seconds")
+
+    monkeypatch.setattr(backend.ray, "init", never)
+    with socket.socket() as probe:  # a port that was free a moment ago: nothing listens there now
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        with pytest.raises(ConnectionError, match=rf"Ray at {address}: nothing answers on 127.0.0.1:{port} \("):
+            backend.connect(address, 1)
+    with socket.socket() as head:  # something listening: the check lets Ray take over
+        head.bind(("127.0.0.1", 0))
+        head.listen()
+        backend.check_reachable(f"127.0.0.1:{head.getsockname()[1]}")
+    backend.check_reachable("auto")  # Ray's own forms: judged by Ray, quickly
+
+
 def test_a_cluster_that_cannot_be_reached_fails_before_the_run_makes_its_parts_folder(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
