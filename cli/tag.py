@@ -176,14 +176,10 @@ def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
     map_path = options.map_path or map_for(tracks.source)
     windows = None
     if map_path is not None and chosen:
-        from idenet_train.maps import is_argoverse2_map
-        from idenet_viz.map_layer import WRONG_MAP_SHARE, off_map_share
+        from idenet_viz.map_layer import off_map_share, wrong_map_share
 
-        # an Argoverse 2 map is cropped around its scenario and its tracks run off the edges (on the real
-        # one here 9 % of all positions, 20 % of moving vehicles'): the share tells only INTERACTION's
-        # maps, which share one frame, apart
-        off = 0.0 if is_argoverse2_map(map_path) else off_map_share(map_path, tracks.x, tracks.y)
-        if off > WRONG_MAP_SHARE:
+        off = off_map_share(map_path, tracks.x, tracks.y)
+        if off > wrong_map_share(map_path):
             _say(f"warning: {off:.0%} of the positions lie off the lanes of {map_path}: is it this recording's map?")
         windows = rule_windows(tracks, [(p.track_id_1, p.track_id_2) for p in chosen], map_path)
     options.plot.mkdir(exist_ok=True)  # also when no pair interacts: the folder asked for exists

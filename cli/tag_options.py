@@ -33,8 +33,12 @@ class TagOptions:
     list_what: str | None = None
 
 
-#: Suffixes ``--plot`` refuses for a new folder: whoever gives one expects a single picture file.
-PICTURE_SUFFIXES = frozenset({".png", ".pdf", ".svg", ".jpg", ".jpeg", ".gif"})
+#: Suffixes ``--plot`` refuses for a new folder: whoever gives one expects a single picture file (the
+#: formats matplotlib writes, and GIF; listed here so that checking the options imports no matplotlib).
+PICTURE_SUFFIXES = frozenset({
+    ".avif", ".eps", ".gif", ".jpeg", ".jpg", ".pdf", ".pgf", ".png", ".ps", ".raw", ".rgba", ".svg", ".svgz",
+    ".tif", ".tiff", ".webp",
+})  # fmt: skip
 
 
 def build_options(

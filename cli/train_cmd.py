@@ -15,7 +15,10 @@ from ._options import DEFAULT_CACHE, CacheOption
 
 def train(
     out: Annotated[
-        Path, typer.Option("--out", "-o", help="Run folder: metrics.jsonl, best.pt, last.pt; a new one (or --resume).")
+        Path,
+        typer.Option(
+            "--out", "-o", help="Run folder: metrics.jsonl, best.pt, last.pt; a new one (or --resume, --finalize)."
+        ),
     ],
     data: CacheOption = DEFAULT_CACHE,
     scenario: Annotated[
@@ -86,16 +89,16 @@ def train(
                 fail(f"{flag} sets the {what} of a new model; {option} keeps its checkpoint's {what}")
     from ._options import check_folder_output
 
-    if resume and not (out / "last.pt").is_file():
-        fail(f"--resume: {out / 'last.pt'} does not exist")
-    held = [name for name in RUN_FILES if (out / name).exists()]
-    if held and not (resume or finalize):  # a forgotten --resume would overwrite hours of training
-        fail(
-            f"--out {out} already holds a training run ({', '.join(held)}): continue it with --resume, "
-            "or train into a new folder"
-        )
     with user_errors():
         check_folder_output(out, "--out")
+    if resume and not (out / "last.pt").is_file():
+        fail(f"--resume: {out / 'last.pt'} does not exist")
+    held = ", ".join(name for name in RUN_FILES if (out / name).exists())
+    if held and not (resume or finalize):  # a forgotten --resume would overwrite hours of training
+        if (out / "last.pt").is_file():
+            fail(f"--out {out} already holds a training run ({held}): continue it with --resume, or train elsewhere")
+        fail(f"--out {out} holds a run stopped before its last.pt ({held}): remove it, or train elsewhere")
+    with user_errors():
         cfg = preset(config)
         if without:
             cfg = replace(cfg, model=without_inputs(cfg.model, without))
@@ -137,7 +140,15 @@ def train(
         from idenet_train.checkpoint import load_checkpoint
 
         with user_errors():
-            load_checkpoint(out / "last.pt")
+            started_from = load_checkpoint(out / "last.pt").data.get("init")
+        if not (out / "best.pt").is_file():  # saved before last.pt every epoch: removed since
+            fail(f"--resume: {out / 'best.pt'} does not exist (the run's best epoch so far)")
+        if init is not None and (started_from is None or Path(started_from).resolve() != init.resolve()):
+            # the weights continue from last.pt: an --init of another start would be recorded, not used
+            fail(f"--resume continues the run in {out}, started from {started_from or 'scratch'}, not --init {init}")
+        info.pop("init", None)
+        if started_from is not None:
+            info["init"] = started_from
     result = run_training(train_set, val_set, cfg, out, resume=resume, data_info=info, init=start)
     val = result.best.metrics["val"]
     typer.echo(

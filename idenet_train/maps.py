@@ -69,7 +69,9 @@ class StopZone:
 
 @dataclass(frozen=True)
 class Polyline:
-    """A lane boundary of the map: its line-string id, its ``type`` tag (e.g. ``line_thin``) and points."""
+    """A lane boundary of the map and its points: a Lanelet2 line string's id and ``type`` tag (e.g.
+    ``line_thin``), or an Argoverse 2 lane segment's or drivable area's id and its marking (both sides of a
+    lane share its id)."""
 
     id: int
     kind: str
@@ -240,25 +242,32 @@ def load_argoverse2_map(path: str | os.PathLike) -> ScenarioMap:
     path = Path(path)
     try:
         archive = json.loads(path.read_bytes())
-        lanes, areas = archive["lane_segments"], archive["drivable_areas"]
-
-        def points(line: list) -> np.ndarray:
-            return np.array([(float(p["x"]), float(p["y"])) for p in line], dtype=np.float64).reshape(-1, 2)
-
         bounds: list[Polyline] = []
-        for lane in lanes.values():
+        for lane in archive["lane_segments"].values():
             for side in ("left", "right"):
-                mark = str(lane[f"{side}_lane_mark_type"])
+                mark = str(lane[f"{side}_lane_mark_type"]).upper()  # a null mark reads "NONE": unmarked
                 kind = "virtual" if mark in AV2_UNMARKED else mark.lower()
-                bounds.append(Polyline(id=int(lane["id"]), kind=kind, points=points(lane[f"{side}_lane_boundary"])))
-        for area in areas.values():
-            outline = points(area["area_boundary"])
-            closed = np.concatenate([outline, outline[:1]]) if len(outline) else outline
-            bounds.append(Polyline(id=int(area["id"]), kind="road_border", points=closed))
-    except (ValueError, TypeError, KeyError, AttributeError) as err:  # JSON, a missing key, a bad value
-        reason = f"missing {err}" if isinstance(err, KeyError) else str(err).splitlines()[0][:120]
-        raise MapError(f"{path}: not an Argoverse 2 map archive ({reason})") from None
+                bounds.append(Polyline(int(lane["id"]), kind, _av2_points(lane[f"{side}_lane_boundary"])))
+        for area in archive["drivable_areas"].values():
+            outline = _av2_points(area["area_boundary"])
+            bounds.append(Polyline(int(area["id"]), "road_border", np.concatenate([outline, outline[:1]])))
+    # JSON that is no archive: bad syntax, a missing key, a value of the wrong type, a number beyond float or
+    # nesting beyond Python's stack
+    except (ValueError, TypeError, KeyError, AttributeError, OverflowError, RecursionError) as err:
+        reason = f"missing {err}" if isinstance(err, KeyError) else (str(err).splitlines() or [type(err).__name__])[0]
+        raise MapError(f"{path}: not an Argoverse 2 map archive ({reason[:120]})") from None
     return ScenarioMap(source=str(path), stop_zones=(), lane_boundaries=tuple(bounds))
+
+
+def _av2_points(line: list) -> np.ndarray:
+    """[K, 2] metres of an archive's polyline (``[{"x":, "y":, "z":}, ...]``); ``ValueError`` for a point
+    that is not finite (JSON allows NaN and Infinity) or a polyline without points."""
+    points = np.array([(float(p["x"]), float(p["y"])) for p in line], dtype=np.float64).reshape(-1, 2)
+    if not len(points):
+        raise ValueError("a polyline without points")
+    if not np.isfinite(points).all():
+        raise ValueError("a point that is not finite")
+    return points
 
 
 def stop_sources(stop_zones: tuple[StopZone, ...] | list[StopZone]) -> dict[str, int]:

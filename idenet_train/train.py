@@ -51,10 +51,9 @@ from idenet_train.model import PRESETS, IDENet, ModelConfig
 #: The rotation weight then has to exceed the gain of a confident but orientation-dependent type (kinematic
 #: types are invariant by construction and skip it). The trajectory loss of normalised positions is about
 #: 1e-4: at weight 1 its gradient still moves the what head, and stays far below the when loss's on p_when.
+SMALL_WEIGHTS = LossWeights(traj=1.0, uncertainty=0.233, rotation=1.0)
 #: What a run folder holds: ``idenet train`` refuses to start a new run over them (``--resume`` continues it).
 RUN_FILES = ("best.pt", "last.pt", "metrics.jsonl")
-
-SMALL_WEIGHTS = LossWeights(traj=1.0, uncertainty=0.233, rotation=1.0)
 
 
 @dataclass

@@ -20,7 +20,7 @@ BORDER_KINDS = frozenset({"curbstone", "road_border", "guard_rail", "fence", "wa
 
 def load_scenario_map(path: str | os.PathLike):  # -> idenet_train.maps.ScenarioMap
     """The map's stop lines and lane boundaries (cached per file); ``ImportError`` with the install hint
-    without lanelet2."""
+    for a Lanelet2 map without lanelet2 (an Argoverse 2 archive is JSON)."""
     return _load(str(Path(path)))
 
 
@@ -43,6 +43,16 @@ _CELL_M = MAP_NEAR_M / 2
 #: Above this share of positions off the map, the map is taken for another scenario's. On the five
 #: scenarios' vehicle_tracks_000 the own map leaves 0.000-0.014 off and each of the other four 0.137-0.720.
 WRONG_MAP_SHARE = 0.10
+#: The same for an Argoverse 2 archive, which is cropped around its scenario so that tracks run off its
+#: edges: the real scenario's own archive leaves 0.088 off, another place's archive all of them.
+WRONG_AV2_MAP_SHARE = 0.50
+
+
+def wrong_map_share(map_path: str | os.PathLike) -> float:
+    """The share of positions off ``map_path`` above which it is taken for another scenario's map."""
+    from idenet_train.maps import is_argoverse2_map
+
+    return WRONG_AV2_MAP_SHARE if is_argoverse2_map(map_path) else WRONG_MAP_SHARE
 
 
 def off_map_share(map_path: str | os.PathLike, x, y) -> float:
@@ -71,8 +81,8 @@ def off_map_share(map_path: str | os.PathLike, x, y) -> float:
 def draw_map(ax, map_path: str | os.PathLike) -> list:
     """Draw the map's lane boundaries and stop lines on ``ax``; returns legend handles for what was drawn.
 
-    Raises ``FileNotFoundError`` for a missing file and ``ImportError`` (with the install hint) without
-    lanelet2.
+    Raises ``FileNotFoundError`` for a missing file and ``ImportError`` (with the install hint) for a
+    Lanelet2 map without lanelet2.
     """
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D

@@ -86,7 +86,7 @@ def right_of_way_stop_sign(path: Path, sign: str = "usR1-1", ref_line: str = "vi
 
 
 def argoverse2_archive(
-    path: Path, lanes: list[tuple[np.ndarray, np.ndarray, str, str]], areas: list[np.ndarray]
+    path: Path, lanes: list[tuple[np.ndarray, np.ndarray, str | None, str | None]], areas: list[np.ndarray]
 ) -> Path:
     """An Argoverse 2 ``log_map_archive_*.json``: one lane segment per ``(left, right, left_mark, right_mark)``
     ([K, 2] boundaries in metres, marking types such as ``SOLID_WHITE`` or ``NONE``) and one drivable area

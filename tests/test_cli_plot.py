@@ -115,6 +115,11 @@ def test_an_argoverse2_scenario_is_drawn_on_the_map_archive_beside_it(tmp_path: 
     assert f"wrote 1 pictures of 1 pairs to {tmp_path / 'plots'} (map {archive})" in result.stderr
     assert "warning" not in result.stderr
     assert_png(tmp_path / "plots" / "1-2.png")
+    moved = [(left + 5000.0, right + 5000.0, a, b) for left, right, a, b in (east, north)]  # another place's
+    elsewhere = argoverse2_archive(tmp_path / "elsewhere.json", moved, [])
+    result = invoke(scenario, "--plot", tmp_path / "plots2", "--map", elsewhere)
+    assert result.exit_code == 0, result.stderr
+    assert f"warning: 100% of the positions lie off the lanes of {elsewhere}: is it this" in result.stderr
 
 
 def test_no_rule_windows_without_a_map(recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -143,6 +148,13 @@ def test_bad_plot_options_fail_before_tagging(args: list[str], fragment: str, re
     assert_one_line_error(result, fragment.format(tmp=tmp_path, rec=recording))
     assert "tagged" not in result.stderr  # refused before any work
     assert not (tmp_path / "plots").exists()
+
+
+def test_plot_refuses_every_picture_suffix_matplotlib_writes_as_a_new_folder_name() -> None:
+    from idenet_cli.tag_options import PICTURE_SUFFIXES
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    assert {f".{s}" for s in FigureCanvasBase.get_supported_filetypes()} | {".gif"} <= PICTURE_SUFFIXES
 
 
 def test_an_unreadable_map_found_in_the_dataset_layout_is_refused_before_tagging(tmp_path: Path) -> None:

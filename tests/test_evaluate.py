@@ -203,16 +203,39 @@ def test_user_mistakes_give_one_line_errors(cache, args, message):
     assert "Traceback" not in result.output
 
 
-@pytest.mark.parametrize("held", ["best.pt", "last.pt", "metrics.jsonl"])
-def test_train_into_a_folder_holding_a_run_is_refused_and_leaves_it_alone(cache, tmp_path, held):
+@pytest.mark.parametrize(
+    ("held", "advice"),
+    [
+        ("last.pt", "already holds a training run (last.pt): continue it with --resume, or train elsewhere"),
+        ("best.pt", "holds a run stopped before its last.pt (best.pt): remove it, or train elsewhere"),
+        ("metrics.jsonl", "holds a run stopped before its last.pt (metrics.jsonl): remove it, or train elsewhere"),
+    ],
+)
+def test_train_into_a_folder_holding_a_run_is_refused_and_leaves_it_alone(cache, tmp_path, held, advice):
     out = tmp_path / "run"
     out.mkdir()
     (out / held).write_bytes(b"hours of training")
     result = _cli("train", "--data", str(cache), "--scenario", "FT", "--out", str(out), "--epochs", "1")
     assert result.exit_code == 1
-    assert f"already holds a training run ({held}): continue it with --resume" in result.output
+    assert f"--out {out} {advice}" in result.output
     assert "Traceback" not in result.output
     assert [p.name for p in out.iterdir()] == [held] and (out / held).read_bytes() == b"hours of training"
+
+
+def test_resume_and_finalize_pass_the_refusal_and_resume_keeps_the_runs_own_start(cache, tmp_path):
+    out, base = tmp_path / "run", ("train", "--data", str(cache), "--scenario", "FT", "--out", str(tmp_path / "run"))
+    assert _cli(*base, "--epochs", "1").exit_code == 0
+    result = _cli(*base, "--epochs", "2", "--resume")
+    assert result.exit_code == 0, result.output
+    assert [json.loads(line)["epoch"] for line in (out / "metrics.jsonl").read_text().splitlines()] == [1, 2]
+    assert _cli(*base, "--finalize").exit_code == 0
+    result = _cli(*base, "--epochs", "3", "--resume", "--init", str(out / "best.pt"))
+    assert result.exit_code == 1
+    assert f"--resume continues the run in {out}, started from scratch, not --init {out / 'best.pt'}" in result.output
+    (out / "best.pt").unlink()
+    result = _cli(*base, "--epochs", "3", "--resume")
+    assert result.exit_code == 1 and f"--resume: {out / 'best.pt'} does not exist" in result.output
+    assert "Traceback" not in result.output
 
 
 def test_train_without_an_input_trains_a_model_that_does_not_read_it(cache, tmp_path):

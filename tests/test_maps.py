@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import sys
 
 import numpy as np
 import osm_maps
@@ -136,30 +137,46 @@ def test_distance_to_stop_line_along_heading():
     np.testing.assert_array_equal(which, [0, -1, -1, -1])
 
 
-def test_an_argoverse2_map_archive_gives_its_lane_boundaries_and_outlines_and_no_stop_lines(tmp_path):
+def test_an_argoverse2_map_archive_gives_its_lane_boundaries_and_outlines_and_no_stop_lines(tmp_path, monkeypatch):
     left, right = np.array([[0.0, 2.0], [50.0, 2.0]]), np.array([[0.0, -2.0], [50.0, -2.0]])
     area = np.array([[0.0, -5.0], [50.0, -5.0], [50.0, 5.0], [0.0, 5.0]])
     path = osm_maps.argoverse2_archive(
-        tmp_path / "log_map_archive_x.json", [(left, right, "SOLID_WHITE", "NONE")], [area]
+        tmp_path / "log_map_archive_x.json", [(left, right, "SOLID_WHITE", None)], [area]
     )
-    scenario_map = load_map(path)  # no lanelet2 needed: the archive is JSON
+    monkeypatch.setitem(sys.modules, "lanelet2", None)  # no lanelet2 needed: the archive is JSON
+    scenario_map = load_map(path)
     assert scenario_map.stop_zones == ()  # the format has no stop lines: the stop rule labels nothing here
     assert [b.kind for b in scenario_map.lane_boundaries] == ["solid_white", "virtual", "road_border"]
     np.testing.assert_array_equal(scenario_map.lane_boundaries[0].points, left)
     np.testing.assert_array_equal(scenario_map.lane_boundaries[2].points, np.concatenate([area, area[:1]]))  # closed
 
 
+NOT_AN_ARCHIVE = "not an Argoverse 2 map archive"
+
+
+def _one_lane(left: str) -> str:
+    """An archive of one lane segment whose left boundary is the JSON text ``left``."""
+    marks = '"left_lane_mark_type": "NONE", "right_lane_mark_type": "NONE"'
+    lane = f'{{"id": 1, {marks}, "left_lane_boundary": {left}, "right_lane_boundary": [{{"x": 0, "y": 0}}]}}'
+    return f'{{"lane_segments": {{"1": {lane}}}, "drivable_areas": {{}}}}'
+
+
 @pytest.mark.parametrize(
     ("content", "reason"),
     [
-        ("{not json", "not an Argoverse 2 map archive (Expecting"),
-        ('{"lane_segments": {}}', "not an Argoverse 2 map archive (missing 'drivable_areas')"),
+        ("{not json", "(Expecting"),
+        ('{"lane_segments": {}}', "(missing 'drivable_areas')"),
+        ('{"lane_segments": [], "drivable_areas": {}}', "('list' object has no attribute 'values')"),
+        (_one_lane('[{"x": NaN, "y": 0}]'), "(a point that is not finite)"),  # JSON as Python writes it
+        (_one_lane('[{"x": 1' + "0" * 400 + ', "y": 0}]'), "(int too large to convert to float)"),
+        (_one_lane("[]"), "(a polyline without points)"),
+        ("[" * 100_000 + "]" * 100_000, "(maximum recursion depth"),
     ],
 )
 def test_a_json_that_is_no_argoverse2_map_archive_is_one_error_naming_the_file(tmp_path, content, reason):
     path = tmp_path / "other.json"
     path.write_text(content)
-    with pytest.raises(MapError, match=r"other\.json: " + re.escape(reason)):
+    with pytest.raises(MapError, match=r"other\.json: " + re.escape(f"{NOT_AN_ARCHIVE} {reason}")):
         load_map(path)
 
 

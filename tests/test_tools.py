@@ -332,13 +332,35 @@ def test_transfer_refuses_a_cache_with_no_other_scenario_to_train_on(tmp_path, c
     _one_line_error(capsys, "--heldout FT", "no other scenario to train on")
 
 
-@pytest.mark.parametrize("stage", ["best.pt", "stage1/best.pt"])
+@pytest.mark.parametrize("stage", ["best.pt", "stage1/best.pt", "stage1/last.pt"])
 def test_transfer_refuses_a_kept_run_trained_on_other_scenarios(cache3, tmp_path, capsys, no_work, stage):
     from tools.transfer import main
 
-    kept = _checkpoint(tmp_path / "runs" / "MA" / stage, [FT])  # not on GL and FT, the others of MA
+    kept = _checkpoint(tmp_path / "runs" / "MA" / stage, [FT], finished=False)  # not on GL and FT, MA's others
+    if stage.endswith("best.pt"):
+        kept = _checkpoint(kept, [FT])
     assert main(["--data", str(cache3), "--heldout", "MA", "--out", str(tmp_path / "runs")]) == 1
-    _one_line_error(capsys, str(kept), "trained on FT, not on GL, FT")
+    _one_line_error(capsys, str(kept.parent if stage.endswith("last.pt") else kept), "trained on FT, not on GL, FT")
+
+
+@pytest.mark.parametrize(
+    ("files", "words"),
+    [
+        ({"metrics.jsonl": b"{}\n"}, ["a run stopped before its last.pt (metrics.jsonl)", "remove it"]),
+        ({"last.pt": b"not a checkpoint"}, ["last.pt: not an IDE-Net checkpoint", "remove it"]),
+    ],
+)
+def test_transfer_refuses_a_stopped_stage_it_cannot_resume_before_any_work(
+    cache3, tmp_path, capsys, no_work, files, words
+):
+    from tools.transfer import main
+
+    stage = tmp_path / "runs" / "MA" / "stage1"
+    stage.mkdir(parents=True)
+    for name, content in files.items():
+        (stage / name).write_bytes(content)
+    assert main(["--data", str(cache3), "--heldout", "MA", "--out", str(tmp_path / "runs")]) == 1
+    _one_line_error(capsys, *words)
 
 
 def test_transfer_reports_the_scenarios_the_scored_checkpoint_was_trained_on(cache3, tmp_path, capsys, monkeypatch):
@@ -376,6 +398,8 @@ def test_transfer_resumes_a_stopped_stage_and_refuses_one_on_other_scenarios(tmp
     assert "--resume" not in calls[0] and "--resume" in calls[1]
     with pytest.raises(DataError, match="a stopped run trained on FT, GL, not on GL, MA"):
         tools.transfer.train_run(tmp_path, [GL, MA], run, "small", None)
+    with pytest.raises(DataError, match=r"a stopped run started from scratch, not from .*stage1/best\.pt"):
+        tools.transfer.train_run(tmp_path, [GL, FT], run, "small", None, init=run / "stage1" / "best.pt")
     assert len(calls) == 2
 
 

@@ -17,13 +17,17 @@ import collections
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tools._cli import interruptible
 
+if TYPE_CHECKING:
+    import onnx
 
-def op_types(graph) -> list[str]:
+
+def op_types(graph: onnx.GraphProto) -> list[str]:
     """Every node's op type in ``graph`` (an ``onnx.GraphProto``), the nodes of its subgraphs included."""
     import onnx
 
@@ -34,7 +38,7 @@ def op_types(graph) -> list[str]:
     return ops
 
 
-def optimised(path: Path):
+def optimised(path: Path) -> onnx.GraphProto:
     """The graph as the SDK's session runs it, after onnxruntime's optimisations."""
     import onnx
     import onnxruntime as ort

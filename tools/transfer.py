@@ -96,17 +96,9 @@ def train_run(
     seed: int | None = None,
 ) -> None:
     """``idenet train`` on ``scenarios`` in a child process (its own memory, its progress on stderr); a run
-    stopped in ``out`` on the same scenarios is resumed from its ``last.pt``, one on others refused."""
+    stopped in ``out`` is resumed from its ``last.pt`` (:func:`stopped_run`)."""
     args = ["train", "--data", str(cache), "--config", config, "--out", str(out)]
-    if (out / "last.pt").is_file():
-        from idenet_train.checkpoint import load_checkpoint
-
-        stopped = load_checkpoint(out / "last.pt").scenarios
-        if sorted(stopped) != sorted(scenarios):
-            raise DataError(
-                f"{out}: a stopped run trained on {names_of(stopped)}, not on {names_of(scenarios)}; "
-                "give another --out, or remove it to train again"
-            )
+    if stopped_run(out, scenarios, init):
         args.append("--resume")
     args += [a for s in scenarios for a in ("--scenario", s)]
     for option, value in (("--epochs", epochs), ("--init", init), ("--lr", lr), ("--seed", seed)):
@@ -117,6 +109,46 @@ def train_run(
     code = subprocess.call([sys.executable, "-c", "from idenet_cli.main import main; main()", *args], env=env)
     if code != 0:
         raise SystemExit(f"error: idenet train for {out} exited {code}")
+
+
+def stopped_run(out: Path, scenarios: list[str], init: Path | None) -> bool:
+    """Whether ``out`` holds a stopped run that this stage resumes: its ``last.pt`` trained on ``scenarios``
+    and started from ``init`` (None: from scratch). :class:`DataError`, with what to do, for one that it
+    cannot resume: unreadable, trained on other scenarios or from another start (another recipe), or run
+    files without a ``last.pt``."""
+    from idenet_train.checkpoint import load_checkpoint
+    from idenet_train.train import RUN_FILES
+
+    remove = "give another --out, or remove it to train again"
+    if not (out / "last.pt").is_file():
+        held = [name for name in RUN_FILES if (out / name).exists()]
+        if held:
+            raise DataError(f"{out}: a run stopped before its last.pt ({', '.join(held)}); {remove}")
+        return False
+    try:
+        last = load_checkpoint(out / "last.pt")
+    except ValueError as err:  # CheckpointError: the message names the file
+        raise DataError(f"{err}; {remove}") from None
+    if not same_scenarios(last.scenarios, scenarios):
+        raise DataError(
+            f"{out}: a stopped run trained on {names_of(last.scenarios)}, not on {names_of(scenarios)}; {remove}"
+        )
+    if not same_start(last.data.get("init"), init):
+        started = last.data.get("init") or "scratch"
+        raise DataError(f"{out}: a stopped run started from {started}, not from {init or 'scratch'}; {remove}")
+    return True
+
+
+def same_scenarios(a: list[str], b: list[str]) -> bool:
+    return sorted(a) == sorted(b)
+
+
+def same_start(recorded: str | None, init: str | os.PathLike | None) -> bool:
+    """Whether a run that records ``recorded`` as its ``--init`` (None: from scratch) started from ``init``;
+    paths compare resolved, so a relative and an absolute ``--out`` name the same start."""
+    if recorded is None or init is None:
+        return recorded is None and init is None
+    return Path(recorded).resolve() == Path(init).resolve()
 
 
 def train_recipe(
@@ -146,7 +178,7 @@ def finished(checkpoint: Path, sources: list[str] | None = None) -> bool:
     ckpt = load_checkpoint(checkpoint)
     if not finalized(ckpt):
         return False
-    if sources is not None and sorted(ckpt.scenarios) != sorted(sources):
+    if sources is not None and not same_scenarios(ckpt.scenarios, sources):
         raise DataError(
             f"{checkpoint}: a finished run trained on {names_of(ckpt.scenarios)}, not on "
             f"{names_of(sources)}; give another --out, or remove it to train again"
@@ -200,7 +232,8 @@ def sources_of(cache: Path, target: str) -> list[str]:
 
 def check_heldout(cache: Path, target: str, out: Path, given: Path | None, split: str, finetune: FineTune) -> None:
     """What :func:`transfer` would find wrong only after minutes of training, found before any: no other
-    scenario, no ``split`` recordings of ``target``, or a kept run in ``out`` trained on other scenarios."""
+    scenario, no ``split`` recordings of ``target``, or a kept run in ``out`` (finished or stopped) it cannot
+    use (:func:`finished`, :func:`stopped_run`)."""
     from idenet_train.dataset import cache_files
 
     sources = sources_of(cache, target)
@@ -208,8 +241,14 @@ def check_heldout(cache: Path, target: str, out: Path, given: Path | None, split
         raise DataError(f"no {split} recordings of {short_name(target)} in {cache}")
     if given is None:
         run = out / short_name(target)
-        if not finished(run / "best.pt", sources) and finetune.epochs:
-            finished(run / "stage1" / "best.pt", sources)
+        if finished(run / "best.pt", sources):
+            return
+        if not finetune.epochs:
+            stopped_run(run, sources, None)
+        elif not finished(run / "stage1" / "best.pt", sources):
+            stopped_run(run / "stage1", sources, None)
+        else:
+            stopped_run(run, sources, run / "stage1" / "best.pt")
 
 
 def recipe_of(checkpoint: Path) -> dict:
