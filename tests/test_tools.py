@@ -372,14 +372,20 @@ def test_transfer_reports_the_scenarios_the_scored_checkpoint_was_trained_on(cac
         raise AssertionError("a given checkpoint is not trained again")
 
     monkeypatch.setattr(tools.transfer, "train_run", no_training)
-    fit = {"scenarios": [GL, FT], "recordings": 2, "n_pairs": 16, "f1": 0.5}
-    monkeypatch.setattr(tools.transfer, "standstill_fit", lambda *a: (StandstillParams(), fit))
+    fitted_on = []
+    fit = {"scenarios": [FT], "recordings": 1, "n_pairs": 8, "f1": 0.5}
+    monkeypatch.setattr(
+        tools.transfer,
+        "standstill_fit",
+        lambda cache, scenarios, run: fitted_on.append(scenarios) or (StandstillParams(), fit),
+    )
     given = _checkpoint(tmp_path / "ft.pt", [FT])  # trained on FT alone, though GL is in the cache too
     md = tmp_path / "RESULTS.md"
     args = ["--data", str(cache3), "--heldout", "MA", "--out", str(tmp_path / "runs"), "--results", str(md)]
     assert main([*args, "--checkpoint", f"MA={given}"]) == 0
     run = json.loads((tmp_path / "runs" / "MA" / "transfer.json").read_text())
     assert run["trained_on"] == [FT] and run["checkpoint"] == str(given)
+    assert fitted_on == [[FT]]  # the heuristic learns from what the network learnt from, not from GL too
     assert "**held out MA, trained on FT**" in md.read_text()
 
 

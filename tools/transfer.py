@@ -12,7 +12,8 @@ trains the first stage alone into OUT/X). Training is skipped where ``--checkpoi
 run or OUT/X/best.pt is a finished run's (a stopped run is resumed); a kept run trained on other
 scenarios than the other four, or a given one that saw X, is refused, and the tables name the scenarios the
 scored checkpoint was trained on; ``transfer.json`` records how it was trained. Then the standstill heuristic
-fitted on the training recordings of the other four only, and :func:`idenet_train.baselines.baseline_table` on
+fitted on the training recordings of the scenarios the scored checkpoint was trained on only (the other four,
+unless a given one was trained on fewer), and :func:`idenet_train.baselines.baseline_table` on
 every pair of X's ``--split`` recordings (``test``, or ``all`` of them: none was trained on). Writes
 ``OUT/X/transfer.json`` and, with ``--results``, one table per held-out scenario into the ``--section``
 (default ``transfer``) of that markdown file (other sections untouched), and with more than one held-out
@@ -345,7 +346,7 @@ def transfer(
         scored_on = load_checkpoint(checkpoint).scenarios
     else:
         scored_on = given_checkpoint(str(checkpoint), checkpoint, target)
-    params, fit = standstill_fit(cache, sources, run)
+    params, fit = standstill_fit(cache, scored_on, run)  # the baseline learns from what the network learnt from
     samples = load_samples(cache, [target], None if split == "all" else split)
     if len(samples) == 0:
         raise DataError(f"no {split} samples of {target} in {cache}")
