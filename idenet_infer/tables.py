@@ -27,6 +27,7 @@ import contextlib
 import csv
 import functools
 import io
+import itertools
 import json
 import math
 import os
@@ -43,6 +44,10 @@ TABLE_SUFFIXES = (".csv", ".json", ".parquet")
 _INT_COLUMNS = frozenset(
     {"start_frame", "end_frame", "start_timestamp_ms", "end_timestamp_ms", "frame_id", "timestamp_ms"}
 )
+
+
+#: Text columns whose empty cell is None: a frame's ``type`` outside the window (a pattern is "" there).
+_NULLABLE_TEXT = frozenset({"type"})
 
 
 class TableError(IdenetError):
@@ -76,8 +81,8 @@ def format_cell(value: object) -> str:
 def parse_cell(name: str, text: str) -> object:
     """The value of one CSV cell of column ``name`` (inverse of :func:`format_cell`)."""
     kind = column_kind(name)
-    if kind == "str":
-        return text
+    if kind == "str":  # a frame's type outside the window is None, as JSON and Parquet keep it
+        return None if text == "" and name in _NULLABLE_TEXT else text
     if text == "":
         return None
     if kind == "bool":
@@ -87,11 +92,19 @@ def parse_cell(name: str, text: str) -> object:
     return int(text) if kind == "int" else float(text)
 
 
-def _check_finite(row: dict, columns: Sequence[str]) -> None:
-    for c in columns:
-        v = row[c]
+def _cells(row: dict, columns: Sequence[str]) -> dict:
+    """The values of ``columns`` in ``row`` as plain Python (a numpy scalar as its ``.item()``: its repr would
+    be ``np.float64(0.5)`` in a CSV cell, and json cannot write it), each float finite."""
+    if not isinstance(row, dict):
+        raise ValueError(f"a row is a {type(row).__name__}, not a dict of column values")
+    missing = [c for c in columns if c not in row]
+    if missing:
+        raise ValueError(f"a row of pair {row.get('track_id_1')}-{row.get('track_id_2')} has no column {missing[0]}")
+    cells = {c: row[c].item() if isinstance(row[c], np.generic) else row[c] for c in columns}
+    for c, v in cells.items():
         if isinstance(v, float) and not math.isfinite(v):
             raise ValueError(f"column {c} of pair {row.get('track_id_1')}-{row.get('track_id_2')} is {v}")
+    return cells
 
 
 @contextlib.contextmanager
@@ -131,13 +144,14 @@ def write_table(path: str | os.PathLike, rows: Iterable[dict | PairResult], colu
         return write(rows)
 
 
-def write_events(path: str | os.PathLike, rows: Iterable[dict], columns: Sequence[str] = EVENT_COLUMNS) -> int:
+def write_events(path: str | os.PathLike, rows: Iterable[dict], columns: Sequence[str] | None = None) -> int:
     """Write an events table (:data:`~idenet_infer.results.EVENT_COLUMNS`, or a dataset's columns).
 
     Args:
         path: ``.csv``, ``.json`` or ``.parquet``; written atomically.
         rows: :meth:`TagResults.to_rows` (or those rows with ``scenario`` and ``recording`` in front).
-        columns: the column order.
+        columns: the column order; by default the first row's keys (a case file's rows keep their
+            ``case_id``), :data:`~idenet_infer.results.EVENT_COLUMNS` for no rows.
 
     Returns:
         The number of rows written.
@@ -148,6 +162,11 @@ def write_events(path: str | os.PathLike, rows: Iterable[dict], columns: Sequenc
     Example:
         >>> write_events("events.csv", tag_pairs(tracks).to_rows())  # doctest: +SKIP
     """
+    if columns is None:
+        rows = iter(rows)
+        first = next(rows, None)
+        columns = list(first) if isinstance(first, dict) else EVENT_COLUMNS
+        rows = itertools.chain([] if first is None else [first], rows)
     return write_table(path, rows, columns)
 
 
@@ -163,8 +182,7 @@ def _csv_writer(fh: io.TextIOBase, columns: Sequence[str]):
                 fh.writelines(lines)
                 n += len(lines)
                 continue
-            _check_finite(row, columns)
-            writer.writerow([format_cell(row[c]) for c in columns])
+            writer.writerow([format_cell(v) for v in _cells(row, columns).values()])
             n += 1
         return n
 
@@ -192,8 +210,7 @@ def _frame_lines(pair: PairResult, columns: Sequence[str]) -> list[str]:
     if tuple(columns) != (*case, *frame_columns(pair.type_names)):
         raise ValueError(f"pair {pair.track_id_1}-{pair.track_id_2} has frame columns, not {', '.join(columns)}")
     ids = (pair.case_id,) * len(case) + (pair.track_id_1, pair.track_id_2)
-    head = dict(zip(columns[: len(ids)], ids, strict=True))  # the cells before frame_id, on every line
-    _check_finite(head, tuple(head))
+    head = _cells(dict(zip(columns[: len(ids)], ids, strict=True)), columns[: len(ids)])  # on every line
     names = ("p_when", *(f"p_{t}" for t in pair.type_names))
     when = pair.p_when.astype(np.float64).reshape(-1, 1)
     probs = np.round(np.hstack([when, pair.p_types.astype(np.float64)]), 4)  # as frame_rows rounds them
@@ -252,8 +269,7 @@ def _json_writer(fh: io.TextIOBase, columns: Sequence[str]):
         nonlocal count
         n = 0
         for row in _dict_rows(rows):
-            _check_finite(row, columns)
-            record = json.dumps({c: row[c] for c in columns}, allow_nan=False)
+            record = json.dumps(_cells(row, columns), allow_nan=False)
             fh.write(("," if count else "") + "\n " + record)
             count, n = count + 1, n + 1
         return n
@@ -273,9 +289,7 @@ def _parquet_writer(fh, columns: Sequence[str]):
     with pq.ParquetWriter(fh, schema) as writer:
 
         def write(rows: Iterable[dict | PairResult]) -> int:
-            rows = [{c: _parquet_value(c, r[c]) for c in columns} for r in _dict_rows(rows)]
-            for row in rows:
-                _check_finite(row, columns)
+            rows = [{c: _parquet_value(c, v) for c, v in _cells(r, columns).items()} for r in _dict_rows(rows)]
             writer.write_table(pa.Table.from_pylist(rows, schema=schema))
             return len(rows)
 
@@ -297,17 +311,24 @@ def read_events(path: str | os.PathLike) -> list[dict]:
         One dict per row, keys in the file's column order; ``read_events(p) == rows`` for the rows written.
 
     Raises:
-        TableError: the file is not such a table (cut mid-row, a bad cell, not JSON); names file and row.
-        OSError: it cannot be read.
+        TableError: the file is not such a table (another suffix, cut mid-row, a bad cell, not JSON); names
+            file and row.
+        OSError: it cannot be read (``FileNotFoundError`` when it does not exist).
 
     Example:
         >>> rows = read_events("events.csv")  # doctest: +SKIP
     """
     path = Path(path)
     suffix = path.suffix.lower()
+    if suffix not in TABLE_SUFFIXES:  # as the writer: a .txt is no table of ours, whatever it holds
+        raise TableError(f"{path}: a table ends in {', '.join(TABLE_SUFFIXES)}")
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such table")
     if suffix == ".parquet":
-        import pyarrow.parquet as pq
-
+        try:
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise TableError("reading Parquet needs pyarrow: pip install 'idenet[parquet]'") from None
         try:
             return pq.read_table(path).to_pylist()
         except (OSError, ValueError) as err:  # pyarrow: ArrowIOError is an OSError, ArrowInvalid a ValueError

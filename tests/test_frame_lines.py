@@ -94,3 +94,14 @@ def test_probability_cells_are_the_cells_of_the_values_rounded_to_four_decimals(
     expected = ["" if math.isnan(v) else format_cell(v) for v in rounded.tolist()]
     assert _probability_cells(rounded) == expected
     assert _probability_cells(rounded[:12].reshape(3, 4)) == [expected[:4], expected[4:8], expected[8:12]]
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".json", ".parquet"])
+def test_a_frames_table_reads_back_as_its_frame_rows_in_every_format(results, tmp_path, suffix) -> None:
+    if suffix == ".parquet":
+        pytest.importorskip("pyarrow")
+    rows = results.frame_rows()
+    assert any(r["type"] is None for r in rows) and any(r["type"] is not None for r in rows)
+    write_table(tmp_path / f"frames{suffix}", results.pairs, results.frame_columns)
+    back = read_events(tmp_path / f"frames{suffix}")
+    assert [r["type"] for r in back] == [r["type"] for r in rows]  # None outside the window, also in a CSV

@@ -118,3 +118,50 @@ def test_integer_ids_of_a_table_input_are_written_as_text_in_every_format(rows, 
         ]
     write_events(tmp_path / "e.json", typed)
     assert read_events(tmp_path / "e.json") == typed  # JSON keeps the numbers
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".json", ".parquet"])
+def test_numpy_scalars_in_rows_are_written_as_the_numbers_they_hold(rows, tmp_path, suffix):
+    if suffix == ".parquet":
+        pytest.importorskip("pyarrow")
+    import numpy as np
+
+    typed = [
+        dict(r, interacting=np.bool_(r["interacting"]), p_interacting=np.float64(r["p_interacting"])) for r in rows
+    ]
+    write_events(tmp_path / f"e{suffix}", typed)
+    assert read_events(tmp_path / f"e{suffix}") == rows
+    if suffix == ".csv":  # not the repr numpy 2 gives: np.float64(0.5)
+        assert "np." not in (tmp_path / "e.csv").read_text()
+
+
+def test_a_case_files_rows_keep_their_case_id_by_default(tmp_path):
+    scene = scenes.crossing(1.0)
+    cases = [dict(r, case_id=c) for c in (1, 2) for r in Tagger().tag(tracks_from_columns(scene)).to_rows()]
+    for suffix in (".csv", ".json"):
+        write_events(tmp_path / f"cases{suffix}", cases)
+        back = read_events(tmp_path / f"cases{suffix}")
+        assert [r["case_id"] for r in back] == [str(c) if suffix == ".csv" else c for c in (1, 2)]
+    write_events(tmp_path / "plain.csv", cases, EVENT_COLUMNS)  # the columns asked for, and only those
+    assert "case_id" not in read_events(tmp_path / "plain.csv")[0]
+    assert write_events(tmp_path / "none.csv", []) == 0
+    assert (tmp_path / "none.csv").read_text().strip() == ",".join(EVENT_COLUMNS)
+
+
+def test_a_row_without_a_column_or_not_a_dict_is_a_table_error_and_nothing_is_written(rows, tmp_path):
+    short = [rows[0], {k: v for k, v in rows[1].items() if k != "pattern"}]
+    with pytest.raises(TableError, match=r"e\.csv: not written: a row of pair .* has no column pattern"):
+        write_events(tmp_path / "e.csv", short)
+    with pytest.raises(TableError, match=r"e\.json: not written: a row is a tuple, not a dict"):
+        write_events(tmp_path / "e.json", [rows[0], tuple(rows[1].values())])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_read_events_refuses_another_suffix_and_says_a_missing_table_is_missing(rows, tmp_path):
+    write_events(tmp_path / "e.csv", rows)
+    (tmp_path / "e.txt").write_text((tmp_path / "e.csv").read_text())
+    with pytest.raises(TableError, match=r"e\.txt: a table ends in \.csv, \.json, \.parquet"):
+        read_events(tmp_path / "e.txt")
+    for name in ("missing.csv", "missing.parquet"):
+        with pytest.raises(FileNotFoundError, match=f"{name}: no such table"):
+            read_events(tmp_path / name)
