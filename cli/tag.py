@@ -108,6 +108,7 @@ def _list(tracks: Tracks | Cases, options: TagOptions) -> None:
     """``--list tracks|pairs``: the recording's tracks, or the vehicle pairs ``--pairs`` can name, as CSV."""
     from idenet_infer.errors import escaped
     from idenet_infer.inventory import PAIR_COLUMNS, TRACK_COLUMNS, pair_rows, track_rows
+    from idenet_infer.pairs import overlap_frames
     from idenet_infer.readers import Cases
     from idenet_infer.tables import format_cell  # the tables' cells: true/false, not True/False
 
@@ -116,7 +117,7 @@ def _list(tracks: Tracks | Cases, options: TagOptions) -> None:
     prefix = ("case_id",) if isinstance(tracks, Cases) else ()
     lines = [",".join((*prefix, *columns))]
     for case_id, part in parts:
-        frames = max(1, round(options.min_overlap_s * 1000 / part.frame_interval_ms))
+        frames = overlap_frames(options.min_overlap_s, part.frame_interval_ms)
         rows = track_rows(part) if options.list_what == "tracks" else pair_rows(part, frames)
         head = [case_id] if prefix else []
         # ids come from the file: escaped, so a crafted one cannot drive the terminal

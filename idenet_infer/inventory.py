@@ -68,6 +68,8 @@ def usable_pairs(
     Raises :class:`~idenet_infer.errors.IdenetError` with the reason of the first pair when no pair can be
     tagged.
     """
+    if isinstance(wanted, (str, bytes)):  # "12-15" would iterate as the characters "1", "2", ...
+        raise IdenetError(f"pairs is text ({wanted!r}); give (track_id_1, track_id_2) tuples, e.g. [(12, 15)]")
     by_text = _key(tracks)
     position = {tid: i for i, tid in enumerate(tracks.ids)}
     first, last = track_frame_ranges(tracks)
@@ -75,7 +77,8 @@ def usable_pairs(
     bad: list[tuple[object, object, str]] = []
     errors: list[IdenetError] = []
     named: set[tuple[int, int]] = set()  # a pair is tagged once, whichever order it is named in
-    for a, b in wanted:
+    for item in wanted:
+        a, b = _two_ids(item)
         ids = [by_text.get(_normal(v), v) for v in (a, b)]
         unknown = [v for v, i in zip((a, b), ids, strict=True) if i not in position]
         if unknown:
@@ -105,6 +108,18 @@ def usable_pairs(
             raise errors[0]
         raise IdenetError("no pairs given")
     return pairs_by_ids(tracks, good, min_frames), bad
+
+
+def _two_ids(item: object) -> tuple[object, object]:
+    """``item`` as the two ids of a pair: a two-item sequence that is not text (a lone ``("12", "15")``
+    given as ``pairs`` iterates as the pairs "12" and "15", which would read as tracks 1-2 and 1-5)."""
+    if not isinstance(item, (str, bytes)):
+        try:
+            a, b = item  # type: ignore[misc]
+            return a, b
+        except (TypeError, ValueError):
+            pass
+    raise IdenetError(f"pairs: each item is a (track_id_1, track_id_2) pair, got {item!r}; one pair is [(a, b)]")
 
 
 __all__ = ["PAIR_COLUMNS", "TRACK_COLUMNS", "pair_rows", "track_rows", "usable_pairs"]

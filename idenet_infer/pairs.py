@@ -8,6 +8,7 @@ inside the model graph, so training and inference cannot drift apart.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,14 @@ DEFAULT_WIDTH_M = 1.8
 #: The shortest common time (s) of a pair: what a training sample is (``LabelConfig.min_overlap_s``), and so
 #: what tagging pairs every co-present pair by default (``idenet-tag --min-overlap``, pinned by a test).
 MIN_OVERLAP_S = 1.0
+
+
+def overlap_frames(seconds: float, frame_interval_ms: float) -> int:
+    """The least common frames of a pair that shares ``seconds``: rounded half up (Python's ``round``
+    rounds halves to even, so 0.25 s of 100 ms frames needed 2 and 0.35 s 4), a float's last bit forgiven,
+    at least 1; more than any recording holds stays inside int64."""
+    frames = min(seconds * 1000 / frame_interval_ms, 2.0**62)
+    return max(1, math.floor(frames + 0.5 + 1e-9))
 
 
 @dataclass(frozen=True)
@@ -58,6 +67,33 @@ def track_frame_ranges(tracks: Tracks) -> tuple[np.ndarray, np.ndarray]:
     return tracks.frame_id[tracks.segments[:, 0]], tracks.frame_id[tracks.segments[:, 1] - 1]
 
 
+def check_pairs(tracks: Tracks, pairs: Pairs, resampled_from: float | None = None) -> None:
+    """``IdenetError`` unless ``pairs`` index ``tracks``: two different tracks each, inside the frames both
+    cover. A :class:`Pairs` holds indices and frame numbers, so it fits only the tracks it was made from:
+    ``resampled_from`` (the input's frame interval, when tagging resampled it) refuses it outright."""
+    if resampled_from is not None:
+        raise IdenetError(
+            f"{tracks.source}: a Pairs object indexes the tracks it was made from, and these were resampled "
+            f"from {resampled_from:g} ms to {tracks.frame_interval_ms} ms frames; name the pairs by their ids"
+        )
+    n = len(tracks.ids)
+    fields = (pairs.a, pairs.b, pairs.first_frame, pairs.n_frames)
+    if len({len(f) for f in fields}) > 1 or not all(np.issubdtype(np.asarray(f).dtype, np.integer) for f in fields):
+        raise IdenetError(f"{tracks.source}: a Pairs object needs integer arrays of one length")
+    first, last = track_frame_ranges(tracks)
+    inside = (pairs.a >= 0) & (pairs.a < n) & (pairs.b >= 0) & (pairs.b < n) & (pairs.a != pairs.b)
+    if inside.all() and len(pairs):
+        a, b, end = pairs.a, pairs.b, pairs.first_frame + pairs.n_frames - 1
+        inside &= (pairs.n_frames >= 1) & (pairs.first_frame >= np.maximum(first[a], first[b]))
+        inside &= end <= np.minimum(last[a], last[b])
+    if not inside.all():
+        k = int(np.argmin(inside))
+        raise IdenetError(
+            f"{tracks.source}: pair {k} of the Pairs object (tracks {pairs.a[k]} and {pairs.b[k]}, frames "
+            f"{pairs.first_frame[k]} +{pairs.n_frames[k]}) is not two of its {n} tracks over frames both cover"
+        )
+
+
 def co_present_pairs(tracks: Tracks, min_overlap_frames: int = 10) -> Pairs:
     """Every vehicle pair of a recording that shares enough frames: what the network tags by default.
 
@@ -73,12 +109,23 @@ def co_present_pairs(tracks: Tracks, min_overlap_frames: int = 10) -> Pairs:
     """
     first, last = track_frame_ranges(tracks)
     vehicles = np.flatnonzero(tracks.is_vehicle)
-    f, l_ = first[vehicles], last[vehicles]
-    start = np.maximum(f[:, None], f[None, :])
-    stop = np.minimum(l_[:, None], l_[None, :])
-    n = stop - start + 1
-    ia, ib = np.nonzero(np.triu(n >= max(1, min_overlap_frames), k=1))
-    return Pairs(vehicles[ia], vehicles[ib], start[ia, ib].astype(np.int64), n[ia, ib].astype(np.int64))
+    least = max(1, min_overlap_frames)
+    # by first frame, each track's partners are the later-starting ones that start early enough to share
+    # `least` frames with it: one searchsorted, so time and memory follow the pairs, not tracks squared
+    order = np.argsort(first[vehicles], kind="stable")
+    f, l_ = first[vehicles][order], last[vehicles][order]
+    reach = np.searchsorted(f, l_ - least + 1, side="right")  # partners of position p: p < q < reach[p]
+    counts = np.maximum(reach - np.arange(1, len(f) + 1), 0)
+    p = np.repeat(np.arange(len(f)), counts)
+    q = p + 1 + np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    n = np.minimum(l_[p], l_[q]) - f[q] + 1  # f[q] >= f[p]: the later start begins the common frames
+    keep = n >= least
+    a, b = order[p[keep]], order[q[keep]]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    rank = np.lexsort((hi, lo))  # in track order, a < b: as the upper triangle of all pairs reads
+    return Pairs(
+        vehicles[lo[rank]], vehicles[hi[rank]], f[q[keep]][rank].astype(np.int64), n[keep][rank].astype(np.int64)
+    )
 
 
 def pairs_by_ids(tracks: Tracks, wanted: list[tuple[str, str]], min_overlap_frames: int = 1) -> Pairs:

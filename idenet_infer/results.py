@@ -305,7 +305,7 @@ class TagResults:
         import pyarrow as pa
 
         table = self.frame_table() if frames else self.event_table()
-        return pa.table({c: pa.array(v.tolist() if v.dtype == object else v) for c, v in table.items()})
+        return pa.table({c: pa.array(_one_type(v) if v.dtype == object else v) for c, v in table.items()})
 
     def with_case(self, case_id: object) -> TagResults:
         """These results with every pair marked as belonging to ``case_id``."""
@@ -323,6 +323,15 @@ class TagResults:
             tuple(dict.fromkeys([*warnings, *(w for part in parts for w in part.warnings)])),
             tuple(s for part in parts for s in part.skipped),
         )
+
+
+def _one_type(values: np.ndarray) -> list:
+    """An object column as a list Arrow can type: integer ids beside a gap piece's ``"2#1"`` all as text,
+    as the Parquet writer stores them."""
+    items = values.tolist()
+    if len({type(v) for v in items if v is not None}) > 1:
+        return [None if v is None else str(v) for v in items]
+    return items
 
 
 _EVENT_DTYPES = {"interacting": bool, "p_interacting": np.float64}

@@ -29,7 +29,16 @@ from idenet_infer.batching import length_buckets
 from idenet_infer.errors import IdenetError, escaped
 from idenet_infer.inventory import usable_pairs
 from idenet_infer.model_info import INPUT_NAMES, OUTPUT_NAMES, ModelError, ModelInfo, check_no_external_data
-from idenet_infer.pairs import FEATURES, MIN_OVERLAP_S, Pairs, co_present_pairs, min_distance, padded_batch
+from idenet_infer.pairs import (
+    FEATURES,
+    MIN_OVERLAP_S,
+    Pairs,
+    check_pairs,
+    co_present_pairs,
+    min_distance,
+    overlap_frames,
+    padded_batch,
+)
 from idenet_infer.readers import Cases
 from idenet_infer.resample import to_interval
 from idenet_infer.results import PairResult, TagResults, Window, longest_run, pattern_of
@@ -80,6 +89,9 @@ class Tagger:
         batch_size: int = DEFAULT_BATCH_SIZE,
         max_batch_steps: int = DEFAULT_MAX_BATCH_STEPS,
     ) -> None:
+        for name, value in (("threads", threads), ("batch_size", batch_size), ("max_batch_steps", max_batch_steps)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):  # 2.5 would reach onnxruntime
+                raise IdenetError(f"{name} must be a whole number, got {value!r}")
         if not 1 <= threads <= MAX_THREADS:
             raise IdenetError(f"threads must be from 1 to {MAX_THREADS}, got {threads}")
         if batch_size < 1 or max_batch_steps < 1:
@@ -144,10 +156,11 @@ class Tagger:
             raise IdenetError(f"min_overlap_s must be a finite number of seconds >= 0, got {min_overlap_s}")
         if isinstance(tracks, Cases):
             return self._tag_cases(tracks, pairs, seconds, progress)
+        given = tracks
         tracks = to_interval(tracks, self.info.frame_interval_ms)  # results keep the input's frame ids
-        frames = seconds * 1000 / tracks.frame_interval_ms
-        # a longer overlap than any recording holds leaves no pair: clamp to stay inside int64
-        min_frames = max(1, round(min(frames, len(tracks) + 1.0)))
+        if isinstance(pairs, Pairs):
+            check_pairs(tracks, pairs, resampled_from=None if tracks is given else given.frame_interval_ms)
+        min_frames = overlap_frames(seconds, tracks.frame_interval_ms)
         skipped: list[tuple[object, object, str]] = []
         if pairs is not None and not isinstance(pairs, Pairs):
             pairs, skipped = usable_pairs(tracks, pairs, min_frames, seconds)

@@ -243,6 +243,12 @@ def _same_length(get: Callable[[str], np.ndarray], source: str, n: int) -> Calla
 
 
 def _numeric(source: _Where, name: str, values: np.ndarray, dtype: type) -> np.ndarray:
+    kind = np.asarray(values).dtype.kind
+    if kind in "mM":  # a cast would give raw nanoseconds or microseconds, read as milliseconds or metres
+        what = "dates and times" if kind == "M" else "durations"
+        raise TrackFileError(f"{source}: column {name} holds {what}; give plain numbers (e.g. milliseconds)")
+    if kind == "c":
+        raise TrackFileError(f"{source}: column {name} holds complex numbers")
     try:
         out = np.asarray(values).astype(np.float64)
     except (ValueError, TypeError):
@@ -279,6 +285,20 @@ def _text(source: _Where, name: str, values: np.ndarray) -> np.ndarray:
         values = values.astype(object)
         return _text(source, name, values)
     return np.char.strip(values.astype(str))
+
+
+def _absent(values: np.ndarray) -> np.ndarray:
+    """Which cells hold no value: NaN in a float column; None, NaN or a missing-value marker (pandas' NA,
+    whose truth is undefined) in an object column."""
+    if values.dtype.kind == "f":
+        return np.isnan(values)
+    if values.dtype.kind != "O":
+        return np.zeros(len(values), dtype=bool)
+
+    def missing(v: object) -> bool:
+        return v is None or type(v).__name__ in ("NAType", "NaTType") or (isinstance(v, float) and v != v)
+
+    return np.fromiter((missing(v) for v in values), dtype=bool, count=len(values))
 
 
 def _typed_ids(raw: np.ndarray, text: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -344,6 +364,9 @@ def tracks_from_columns(
     if row_numbers is not None and np.shape(row_numbers) != (n,):
         raise TrackFileError(f"{source}: {np.size(row_numbers)} row numbers for {n} rows")
     where = _Where(source, None if row_numbers is None else np.asarray(row_numbers, dtype=np.int64))
+    absent = _absent(raw_ids)
+    if absent.any():  # NaN, None, pandas' NA: as text "nan" they would make a track of their own
+        raise TrackFileError(f"{where}: {where.row(int(np.argmax(absent)))}, column track_id: empty")
     if raw_ids.dtype.kind == "f" and np.isfinite(raw_ids).all() and (raw_ids == np.round(raw_ids)).all():
         id_text = raw_ids.astype(np.int64).astype(str)
     else:

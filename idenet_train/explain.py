@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from idenet_infer.pairs import Pairs, car_widths, pairs_by_ids, rows_at
+from idenet_infer.pairs import Pairs, car_widths, overlap_frames, pairs_by_ids, rows_at
 from idenet_infer.tracks import Tracks
 from idenet_train.labels import (
     NEGATIVE,
@@ -133,7 +133,7 @@ def _pair(tracks: Tracks, track_ids: tuple[str, str], config: LabelConfig) -> Pa
                 f"track {tid} of {tracks.source} is not a vehicle: pedestrians and bicycles are never paired"
             )
     ordered = tuple(sorted((id1, id2), key=position.__getitem__))
-    min_frames = max(1, round(config.min_overlap_s * 1000 / tracks.frame_interval_ms))
+    min_frames = overlap_frames(config.min_overlap_s, tracks.frame_interval_ms)
     try:
         return pairs_by_ids(tracks, [ordered], min_frames)  # type: ignore[list-item]
     except ValueError:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idenet_infer.pairs import MIN_OVERLAP_S, Pairs, car_widths, co_present_pairs, rows_at
+from idenet_infer.pairs import MIN_OVERLAP_S, Pairs, car_widths, co_present_pairs, overlap_frames, rows_at
 from idenet_infer.tracks import Tracks
 from idenet_train.maps import FrontZone, StopZone, distance_to_stop_line, front_zone
 
@@ -454,7 +454,7 @@ class RecordingLabels:
 def label_pairs(tracks: Tracks, stop_zones: Sequence[StopZone], config: LabelConfig) -> RecordingLabels:
     """Both rules on the pairs sharing at least ``config.min_overlap_s``: what the dataset and the label
     statistics are both built from."""
-    min_frames = max(1, round(config.min_overlap_s * 1000 / tracks.frame_interval_ms))
+    min_frames = overlap_frames(config.min_overlap_s, tracks.frame_interval_ms)
     pairs = co_present_pairs(tracks, min_frames)
     steps = pair_steps(tracks, pairs)
     ttc = ttc_rule(tracks, pairs, config, steps)

@@ -34,6 +34,19 @@ def test_to_pandas_and_to_arrow_give_the_events_and_frames_tables(results):
     assert frames.column_names == list(results.frame_columns)
 
 
+def test_to_arrow_writes_integer_ids_beside_a_gap_piece_as_text():
+    pytest.importorskip("pyarrow")
+    columns = {k: np.asarray(v) for k, v in scenes.crossing(1.0).items()}
+    columns["track_id"] = columns["track_id"].astype(np.int64)
+    keep = ~((columns["track_id"] == 2) & np.isin(columns["frame_id"], [50, 51]))  # a gap: piece "2#1"
+    results = Tagger().tag({k: v[keep] for k, v in columns.items()}, [(1, 2), (1, "2#1")])
+    assert [p.track_id_2 for p in results] == [2, "2#1"]
+    for frames in (False, True):
+        table = results.to_arrow(frames=frames)
+        assert str(table.schema.field("track_id_2").type) == "string"
+        assert set(table.column("track_id_2").to_pylist()) == {"2", "2#1"}
+
+
 def test_the_repr_is_one_short_line(results):
     text = repr(results)
     assert text.startswith("TagResults('<tracks>': ") and "\n" not in text and len(text) < 200

@@ -7,6 +7,7 @@ needs no torch.
 
 from __future__ import annotations
 
+import re
 import threading
 from pathlib import Path
 
@@ -179,6 +180,61 @@ def test_a_pair_is_tagged_once_however_often_it_is_named_and_never_with_itself(t
 
 
 @pytest.mark.parametrize(
+    ("pairs", "message"),
+    [
+        (("01", "02"), re.escape("each item is a (track_id_1, track_id_2) pair, got '01'; one pair is [(a, b)]")),
+        ([("01", "02", "03")], r"got \('01', '02', '03'\)"),
+        ([1], "got 1;"),
+        ("01-02", r"pairs is text \('01-02'\); give \(track_id_1, track_id_2\) tuples"),
+    ],
+)
+def test_pairs_that_are_not_id_pairs_are_refused_naming_the_item(
+    tagger: Tagger, mixed_recording, pairs, message
+) -> None:
+    # a lone ("01", "02") would iterate as "01" and "02", each read as two one-character ids
+    with pytest.raises(IdenetError, match=message):
+        tagger.tag(mixed_recording, pairs)
+
+
+def test_a_pairs_object_must_index_the_tracks_it_is_tagged_with(tagger: Tagger, mixed_recording) -> None:
+    from idenet_infer import Pairs, co_present_pairs
+
+    pairs = co_present_pairs(mixed_recording)
+    ids = [(mixed_recording.ids[a], mixed_recording.ids[b]) for a, b in zip(pairs.a, pairs.b, strict=True)]
+    by_object, by_id = tagger.tag(mixed_recording, pairs), tagger.tag(mixed_recording, ids)
+    assert [p.p_interacting for p in by_object] == [p.p_interacting for p in by_id]
+    wrong = Pairs(pairs.a[:1], pairs.b[:1] + 100, pairs.first_frame[:1], pairs.n_frames[:1])
+    with pytest.raises(IdenetError, match=r"pair 0 of the Pairs object .* is not two of its 10 tracks"):
+        tagger.tag(mixed_recording, wrong)
+    late = Pairs(pairs.a[:1], pairs.b[:1], pairs.first_frame[:1], pairs.n_frames[:1] + 1)  # a frame past one end
+    with pytest.raises(IdenetError, match="over frames both cover"):
+        tagger.tag(mixed_recording, late)
+    columns = dict(scenes.crossing(1.0))
+    columns["timestamp_ms"] = columns["frame_id"] * 50  # 20 Hz: resampled before tagging
+    fast = tracks_from_columns(columns)
+    with (
+        pytest.warns(UserWarning),
+        pytest.raises(IdenetError, match="resampled from 50 ms to 100 ms frames; name the pairs by their ids"),
+    ):
+        tagger.tag(fast, co_present_pairs(fast))
+    with pytest.warns(UserWarning):
+        assert len(tagger.tag(fast, [("1", "2")])) == 1  # by id they are found on the new frames
+
+
+def test_a_missing_track_id_is_refused_not_made_a_track(tagger: Tagger) -> None:
+    pd = pytest.importorskip("pandas")
+    frame = pd.DataFrame(scenes.crossing(1.0))
+    frame["track_id"] = frame["track_id"].astype(float)
+    frame.loc[5, "track_id"] = np.nan  # what pandas reads for an empty cell of an integer column
+    for table in (frame, frame.astype({"track_id": "Int64"})):
+        with pytest.raises(IdenetError, match=r"row 7, column track_id: empty"):  # index 5: line 7 of a CSV
+            tracks_from_columns(table)
+    ids = [None if i == 5 else str(v) for i, v in enumerate(scenes.crossing(1.0)["track_id"])]
+    with pytest.raises(IdenetError, match=r"row 7, column track_id: empty"):
+        tracks_from_columns(dict(scenes.crossing(1.0), track_id=ids))
+
+
+@pytest.mark.parametrize(
     ("column", "value", "message"),
     [
         ("x", lambda x: x[:-1], "column x has 99 values, track_id has 100"),
@@ -271,3 +327,20 @@ def test_the_dataset_test_file_tags_without_error(data_root: Path, tagger: Tagge
     results = tagger.tag(load_tracks(path))
     assert len(results) > 0
     assert all(0.0 <= p.p_interacting <= 1.0 for p in results)
+
+
+@pytest.mark.parametrize(
+    ("seconds", "frames"), [(0.0, 1), (0.15, 2), (0.25, 3), (0.3, 3), (0.35, 4), (1.0, 10), (1e300, 2**62)]
+)
+def test_a_minimum_overlap_rounds_its_frames_half_up(seconds, frames) -> None:
+    from idenet_infer.pairs import overlap_frames
+
+    assert overlap_frames(seconds, 100) == frames  # round() made 0.25 s 2 frames and 0.35 s 4
+
+
+@pytest.mark.parametrize(
+    ("option", "value"), [("threads", 2.5), ("threads", "2"), ("threads", True), ("batch_size", 8.0)]
+)
+def test_a_tagger_option_that_is_no_whole_number_is_refused(option, value) -> None:
+    with pytest.raises(IdenetError, match=f"{option} must be a whole number, got {value!r}"):
+        Tagger(**{option: value})

@@ -213,3 +213,52 @@ def test_a_real_recording_reads_every_row_and_track(data_root):
     tracks = load_tracks(data_root / "recorded_trackfiles" / "DR_USA_Intersection_MA" / "vehicle_tracks_000.csv.gz")
     assert len(tracks) == 30472
     assert len(tracks.ids) == 156
+
+
+def test_co_present_pairs_are_every_pair_sharing_enough_frames_in_track_order():
+    from idenet_infer.pairs import track_frame_ranges
+
+    rng = np.random.default_rng(3)
+    n = 300  # tracks of 2-60 frames starting anywhere in 400 frames, some at the same frame
+    starts, lengths = rng.integers(0, 400, n), rng.integers(2, 61, n)
+    track = np.repeat(np.arange(n), lengths)
+    frame = np.concatenate([s + np.arange(k) for s, k in zip(starts, lengths, strict=True)])
+    zeros = np.zeros(len(frame))
+    tracks = tracks_from_columns(
+        {
+            "track_id": track,
+            "frame_id": frame,
+            "timestamp_ms": frame * 100,
+            "x": zeros,
+            "y": zeros,
+            "vx": zeros,
+            "vy": zeros,
+        }
+    )
+    first, last = track_frame_ranges(tracks)
+    for least in (1, 10, 40):
+        expected = [
+            (a, b, max(first[a], first[b]), min(last[a], last[b]) - max(first[a], first[b]) + 1)
+            for a in range(n)
+            for b in range(a + 1, n)
+            if min(last[a], last[b]) - max(first[a], first[b]) + 1 >= least
+        ]
+        pairs = co_present_pairs(tracks, least)
+        got = list(
+            zip(pairs.a.tolist(), pairs.b.tolist(), pairs.first_frame.tolist(), pairs.n_frames.tolist(), strict=True)
+        )
+        assert got == expected and len(got) > 100
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        (lambda t: t.astype("datetime64[ms]"), "column timestamp_ms holds dates and times; give plain numbers"),
+        (lambda t: t.astype("timedelta64[ms]"), "column timestamp_ms holds durations; give plain numbers"),
+    ],
+)
+def test_timestamps_as_dates_or_durations_are_refused_not_read_as_raw_units(values, message):
+    columns = dict(crossing(1.0))
+    columns["timestamp_ms"] = values(np.asarray(columns["timestamp_ms"], dtype=np.int64))
+    with pytest.raises(TrackFileError, match=message):  # a cast gave microseconds: 100,000 ms frames
+        tracks_from_columns(columns)
