@@ -346,9 +346,10 @@ def tag_pairs(
         pairs: ``None`` for every co-present vehicle pair sharing at least ``min_overlap_s`` seconds,
             pruned by proximity (see the module docstring); or ``(track_id_1, track_id_2)`` tuples; or a
             :class:`Pairs`.
-        model: a model path, a :class:`Tagger`, or ``None`` for the shipped model.
-        threads: onnxruntime's intra-op threads (1 to :data:`MAX_THREADS`).
-        batch_size: pairs per network call.
+        model: a model path, a :class:`Tagger` (which brings its own threads and batch size), or ``None``
+            for the shipped model.
+        threads: onnxruntime's intra-op threads (1 to :data:`MAX_THREADS`); not with a :class:`Tagger`.
+        batch_size: pairs per network call; not with a :class:`Tagger`.
         min_overlap_s: the shortest common time of a pair, in seconds (:data:`~idenet_infer.pairs.MIN_OVERLAP_S`).
 
     Returns:
@@ -366,6 +367,8 @@ def tag_pairs(
         >>> results = tag_pairs("vehicle_tracks_000.csv.gz")  # doctest: +SKIP
         >>> [(p.track_id_1, p.track_id_2, p.window) for p in results.interacting]  # doctest: +SKIP
     """
+    if isinstance(model, Tagger) and (threads, batch_size) != (1, DEFAULT_BATCH_SIZE):  # they would do nothing
+        raise IdenetError("threads and batch_size belong to the Tagger given as model: set them when making it")
     tagger = (
         model
         if isinstance(model, Tagger)

@@ -180,16 +180,17 @@ def _alive(pids: set[int]) -> set[int]:
 
 
 def _slow_dataset(root: Path) -> int:
-    """Three quick recordings, then one that takes seconds (80 cars 6 m apart: 3,160 pairs through the
-    network); returns the rows of the whole dataset."""
+    """Three quick recordings, then one that takes 1.5-2 CPU-s (120 cars 6 m apart: 7,140 pairs through the
+    network; 80 cars took under 1 s once the network got faster, too short a window for a signal to land in
+    on a busy machine); returns the rows of the whole dataset."""
     folder = root / "SCN"
     folder.mkdir(parents=True)
     for k in range(3):
         scenes.write_csv(scenes.crossing(1.0), folder / f"vehicle_tracks_00{k}.csv")
-    many = combine(*[scenes.following() for _ in range(40)])
+    many = combine(*[scenes.following() for _ in range(60)])
     many["x"] = many["x"] / 5.0
     scenes.write_csv(many, folder / "vehicle_tracks_009.csv")
-    return 3 + 80 * 79 // 2
+    return 3 + 120 * 119 // 2
 
 
 RUN = """

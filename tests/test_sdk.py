@@ -344,3 +344,9 @@ def test_a_minimum_overlap_rounds_its_frames_half_up(seconds, frames) -> None:
 def test_a_tagger_option_that_is_no_whole_number_is_refused(option, value) -> None:
     with pytest.raises(IdenetError, match=f"{option} must be a whole number, got {value!r}"):
         Tagger(**{option: value})
+
+
+def test_tag_pairs_with_a_tagger_refuses_threads_it_would_ignore(tagger: Tagger) -> None:
+    assert len(tag_pairs(scenes.crossing(1.0), model=tagger)) == 1
+    with pytest.raises(IdenetError, match="threads and batch_size belong to the Tagger given as model"):
+        tag_pairs(scenes.crossing(1.0), model=tagger, threads=2)
