@@ -180,17 +180,16 @@ def _alive(pids: set[int]) -> set[int]:
 
 
 def _slow_dataset(root: Path) -> int:
-    """Three quick recordings, then one that takes 1.5-2 CPU-s (120 cars 6 m apart: 7,140 pairs through the
-    network; 80 cars took under 1 s once the network got faster, too short a window for a signal to land in
-    on a busy machine); returns the rows of the whole dataset."""
+    """Three quick recordings, then one that takes about a second (80 cars 6 m apart: 3,160 pairs through the
+    network); returns the rows of the whole dataset."""
     folder = root / "SCN"
     folder.mkdir(parents=True)
     for k in range(3):
         scenes.write_csv(scenes.crossing(1.0), folder / f"vehicle_tracks_00{k}.csv")
-    many = combine(*[scenes.following() for _ in range(60)])
+    many = combine(*[scenes.following() for _ in range(40)])
     many["x"] = many["x"] / 5.0
     scenes.write_csv(many, folder / "vehicle_tracks_009.csv")
-    return 3 + 120 * 119 // 2
+    return 3 + 80 * 79 // 2
 
 
 RUN = """
@@ -232,6 +231,9 @@ def test_a_signal_ends_the_run_cleanly_keeping_the_finished_parts(tmp_path, sign
         env=ENV,
         stderr=subprocess.PIPE,
         text=True,
+        # a test run started in the background (`pytest &`) hands its children SIGINT ignored, as a shell
+        # does for background jobs; the command, like any, keeps it so: give it the terminal's default
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     parts = tmp_path / "events.csv.parts"
     deadline = time.monotonic() + 60
