@@ -386,7 +386,11 @@ def tracks_from_columns(
             i = int(np.argmax(bad))
             raise TrackFileError(f"{where}: {where.row(i)}, column {name}: {floats[name][i]} is not finite")
     if "agent_type" in present:
-        agent_type = _text(where, "agent_type", get("agent_type"))
+        raw_types = get("agent_type")
+        absent = _absent(raw_types)
+        if absent.any():  # as text "None" or "nan": an agent type nobody pairs, with no word why
+            raise TrackFileError(f"{where}: {where.row(int(np.argmax(absent)))}, column agent_type: empty")
+        agent_type = _text(where, "agent_type", raw_types)
     else:  # the pedestrian files carry no psi/length/width; ids like "P1" mark them
         agent_type = np.where(np.char.startswith(track_id, "P"), "pedestrian/bicycle", "car")
     _check_values(where, floats, track_id)

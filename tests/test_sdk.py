@@ -221,7 +221,7 @@ def test_a_pairs_object_must_index_the_tracks_it_is_tagged_with(tagger: Tagger, 
         assert len(tagger.tag(fast, [("1", "2")])) == 1  # by id they are found on the new frames
 
 
-def test_a_missing_track_id_is_refused_not_made_a_track(tagger: Tagger) -> None:
+def test_a_missing_track_id_or_agent_type_is_refused_not_made_a_value(tagger: Tagger) -> None:
     pd = pytest.importorskip("pandas")
     frame = pd.DataFrame(scenes.crossing(1.0))
     frame["track_id"] = frame["track_id"].astype(float)
@@ -232,6 +232,10 @@ def test_a_missing_track_id_is_refused_not_made_a_track(tagger: Tagger) -> None:
     ids = [None if i == 5 else str(v) for i, v in enumerate(scenes.crossing(1.0)["track_id"])]
     with pytest.raises(IdenetError, match=r"row 7, column track_id: empty"):
         tracks_from_columns(dict(scenes.crossing(1.0), track_id=ids))
+    kinds = ["car"] * len(ids)
+    kinds[5] = None
+    with pytest.raises(IdenetError, match=r"row 7, column agent_type: empty"):
+        tracks_from_columns(dict(scenes.crossing(1.0), agent_type=kinds))
 
 
 @pytest.mark.parametrize(
