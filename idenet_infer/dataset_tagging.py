@@ -47,7 +47,7 @@ from idenet_infer.files import same_file
 from idenet_infer.pairs import MIN_OVERLAP_S
 from idenet_infer.part_store import PartStore, input_identity
 from idenet_infer.recordings import Failure, Outcome, Recording, discover_recordings, tag_recording
-from idenet_infer.results import EVENT_COLUMNS
+from idenet_infer.results import EVENT_COLUMNS, frame_columns
 from idenet_infer.tables import TABLE_SUFFIXES, read_events, table_writer
 from idenet_infer.tagger import Tagger
 from idenet_infer.workers import signals_interrupt, stop_pool, usable_cores, worker_pool
@@ -295,7 +295,7 @@ def _check_output(out: Path) -> None:
 
 
 def _is_events_table(path: Path) -> bool:
-    """Whether ``path`` is an events table (a dataset's, a part or a single file's), not a recording.
+    """Whether ``path`` is an events or frames table (a dataset's, a part or a single file's), not a recording.
 
     An ``--out`` inside the dataset, or the output of another run there, is then left out of the
     recordings instead of failing as a track file; one that is a recording is refused by the caller.
@@ -308,7 +308,8 @@ def _is_events_table(path: Path) -> bool:
     except (OSError, UnicodeDecodeError):
         return False
     tables = (DATASET_COLUMNS, DATASET_CASE_COLUMNS, EVENT_COLUMNS, ("case_id", *EVENT_COLUMNS))
-    return header in {",".join(columns) for columns in tables}
+    frames = ",".join(frame_columns(())[:5]) + ","  # a --frames table: its type columns are the model's
+    return header in {",".join(columns) for columns in tables} or header.startswith((frames, "case_id," + frames))
 
 
 def _merge(store: PartStore, recordings: list[Recording], out: Path) -> int:

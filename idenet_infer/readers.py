@@ -18,9 +18,11 @@ Each dataset's layout is known here and nowhere else; every reader ends in
 from __future__ import annotations
 
 import csv
+import gzip
+import math
 import warnings
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +42,7 @@ from idenet_infer.tracks import (
 AV2_FRAME_INTERVAL_MS = 100
 #: Argoverse 2 object types as the vehicle classes of :data:`idenet_infer.tracks.VEHICLE_TYPES`.
 AV2_TYPES = {"motorcyclist": "motorcycle"}
-LEVELX_META_SUFFIXES = ("_tracksMeta.csv", "_recordingMeta.csv")
+LEVELX_META_SUFFIXES = ("_tracksMeta.csv", "_recordingMeta.csv", "_tracksMeta.csv.gz", "_recordingMeta.csv.gz")
 
 
 @dataclass(frozen=True, repr=False)
@@ -124,12 +126,16 @@ def _whole(text: str) -> object:
 
 def _beside(path: Path, name: str) -> Path:
     """The file ``name`` in ``path``'s folder, matched in any case (``01_tracksMeta.CSV`` beside
-    ``01_tracks.CSV``); ``name`` itself when none is there (reading it then names the missing file)."""
-    exact = path.with_name(name)
-    if exact.is_file():
-        return exact
-    found = [p for p in path.parent.glob(f"{name.split('_')[0]}_*") if p.name.lower() == name.lower()]
-    return found[0] if len(found) == 1 else exact
+    ``01_tracks.CSV``) and gzipped or not; ``name`` itself when none is there (reading it then names the
+    missing file)."""
+    for wanted in (name, name + ".gz"):
+        exact = path.with_name(wanted)
+        if exact.is_file():
+            return exact
+        found = [p for p in path.parent.glob(f"{name.split('_')[0]}_*") if p.name.lower() == wanted.lower()]
+        if len(found) == 1:
+            return found[0]
+    return path.with_name(name)
 
 
 def _levelx_stem(path: Path) -> str:
@@ -139,8 +145,12 @@ def _levelx_stem(path: Path) -> str:
 def _read_meta(path: Path) -> list[dict[str, str]]:
     if not path.is_file():
         raise TrackFileError(f"{path}: not found; a levelXdata recording needs its meta files beside the tracks")
-    with open(path, encoding="utf-8-sig", newline="") as fh:
-        return [row for row in csv.DictReader(fh) if row]
+    opener = gzip.open if path.name.lower().endswith(".gz") else open
+    try:
+        with opener(path, "rt", encoding="utf-8-sig", newline="") as fh:
+            return [row for row in csv.DictReader(fh) if row]
+    except (OSError, UnicodeDecodeError, csv.Error) as err:  # gzip's BadGzipFile is an OSError
+        raise TrackFileError(f"{path}: not a readable meta file ({err})") from None
 
 
 def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
@@ -152,8 +162,10 @@ def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
         frame_rate = float(recording_meta[0]["frameRate"])
     except (IndexError, KeyError, ValueError):
         raise TrackFileError(f"{path.with_name(stem + '_recordingMeta.csv')}: no frameRate") from None
-    if not frame_rate > 0:
-        raise TrackFileError(f"{path.with_name(stem + '_recordingMeta.csv')}: frameRate {frame_rate} is not positive")
+    if not 0 < frame_rate < math.inf:
+        raise TrackFileError(
+            f"{path.with_name(stem + '_recordingMeta.csv')}: frameRate {frame_rate} is not a positive number"
+        )
     highd = "xCenter" not in read_header(path)
     id_column = "id" if highd else "trackId"
     if highd:  # bounding box corner and extent; no heading
@@ -162,16 +174,18 @@ def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
         names = ("frame", id_column, "xCenter", "yCenter", "heading", "width", "length", "xVelocity", "yVelocity")
     cols = read_csv_columns(path, names)
     classes = {}
-    for row in tracks_meta:
+    for row in tracks_meta:  # a short row reads None for the cells it lacks
+        key, kind = row.get(id_column) or row.get("id"), (row.get("class") or "").strip()
         try:
-            classes[int(float(row.get(id_column) or row["id"]))] = row["class"].strip()
-        except (KeyError, ValueError):
-            raise TrackFileError(
-                f"{path.with_name(stem + '_tracksMeta.csv')}: rows need {id_column} and class"
-            ) from None
+            classes[int(float(key))] = kind  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            kind = ""
+        if not kind:
+            raise TrackFileError(f"{path.with_name(stem + '_tracksMeta.csv')}: rows need {id_column} and class")
     track_id = cols[id_column].astype(np.int64)
     frame = cols["frame"]
     timestamp = np.round(frame * (1000.0 / frame_rate))
+    unlisted = sorted(set(np.unique(track_id).tolist()) - classes.keys())
     agent = np.array([classes.get(int(t), "unknown") for t in np.unique(track_id)], dtype=str)
     agent_type = agent[np.searchsorted(np.unique(track_id), track_id)]
     if highd:
@@ -181,6 +195,8 @@ def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
     else:
         x, y, length, width = cols["xCenter"], cols["yCenter"], cols["length"], cols["width"]
         psi = np.deg2rad(cols["heading"])
+    # inD and rounD give pedestrians and bicycles size 0.0: no size, not a bad one
+    length, width = (np.where(v > 0, v, np.nan) for v in (length, width))
     table = {
         "track_id": track_id,
         "frame_id": frame,
@@ -194,7 +210,14 @@ def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
         "length": length,
         "width": width,
     }
-    return tracks_from_columns(table, source=str(path), agent_types=agent_types)
+    tracks = tracks_from_columns(table, source=str(path), agent_types=agent_types, frame_interval_ms=1000 / frame_rate)
+    if not unlisted:
+        return tracks
+    # "unknown" is no vehicle class: those tracks would never be paired, without a word
+    shown = ", ".join(map(str, unlisted[:5])) + (", ..." if len(unlisted) > 5 else "")
+    note = f"{path}: {len(unlisted)} tracks are not in {stem}_tracksMeta.csv ({shown}): type unknown, not paired"
+    warnings.warn(note, TrackWarning, stacklevel=3)
+    return replace(tracks, warnings=(note, *tracks.warnings))
 
 
 def read_argoverse2(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:

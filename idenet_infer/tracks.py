@@ -318,6 +318,7 @@ def tracks_from_columns(
     *,
     agent_types: Iterable[str] = (),
     row_numbers: np.ndarray | None = None,
+    frame_interval_ms: float | None = None,
 ) -> Tracks:
     """Build validated :class:`Tracks` from a table of INTERACTION column names to arrays.
 
@@ -328,6 +329,9 @@ def tracks_from_columns(
         agent_types: extra agent types to pair as vehicles.
         row_numbers: what messages call each row (its line in the file the columns came from); by
             default the index + 2, the line of a CSV file with a header.
+        frame_interval_ms: the frame interval where the source states it (a levelXdata recordingMeta's
+            frame rate: at 29.97 Hz an interval estimated from whole-ms timestamps drifts 2 ms over two
+            minutes); by default estimated from the timestamps. They are checked against it either way.
 
     Returns:
         :class:`Tracks`, sorted by track then frame. Rows of different tracks may interleave (tracks keep
@@ -409,7 +413,7 @@ def tracks_from_columns(
     stride = _stride(step[same_track])
     if stride > 1 and ((frame_id - frame_id.min()) % stride).any():
         stride = 1  # tracks sampled at different phases: not one coarser recording
-    interval = _check_timestamps(where, sorted_rows, timestamp)
+    interval = _check_timestamps(where, sorted_rows, timestamp, frame_interval_ms)
     origin = 0
     if stride > 1:  # sampled every stride-th frame: number the samples, remember the input's ids
         origin = int(frames_sorted.min())
@@ -491,9 +495,10 @@ def _stride(steps: np.ndarray) -> int:
     return common if common > 1 and not (steps % common).any() else 1
 
 
-def _check_timestamps(source: _Where, rows: _TrackOrder, timestamp: np.ndarray) -> float:
+def _check_timestamps(source: _Where, rows: _TrackOrder, timestamp: np.ndarray, known: float | None = None) -> float:
     """The frame interval (ms, whole where the clock is: 33.33... at 30 Hz, whose timestamps are rounded to
-    the ms); refuses timestamps more than 1 ms off it, within a track or between tracks."""
+    the ms; ``known`` where the source states it); refuses timestamps more than 1 ms off it, within a track
+    or between tracks."""
     order, same_track, track_id, frame_id = rows.order, rows.same_track, rows.track_id, rows.frame_id
     ts_sorted = timestamp[order]
     frames = frame_id[order]
@@ -502,13 +507,16 @@ def _check_timestamps(source: _Where, rows: _TrackOrder, timestamp: np.ndarray) 
     span = frames[last] - frames[first]
     long = span > 0  # over a whole track, 1 ms of clock jitter cannot move the interval
     ratio = (ts_sorted[last] - ts_sorted[first])[long] / span[long]
-    interval = float(np.median(ratio)) if long.any() else 100.0
+    estimate = float(np.median(ratio)) if long.any() else 100.0
+    interval = estimate if known is None else float(known)
     if interval <= 0:
         raise TrackFileError(f"{source}: timestamps do not increase with frames")
     # a whole number of ms unless the clock says otherwise over the longest track (rounding moves it < 1 ms)
     longest = int(span.max()) if len(span) else 0
-    if abs(interval - round(interval)) * max(longest, 1) < 1 or longest < 2:
+    if known is None and (abs(interval - round(interval)) * max(longest, 1) < 1 or longest < 2):
         interval = round(interval)  # an int, as the timestamps are
+    elif interval == round(interval):
+        interval = round(interval)
     offset = np.round(ts_sorted - frames * interval).astype(np.int64)  # one value per recording, within jitter
     values, counts = np.unique(offset, return_counts=True)
     reference = int(values[np.argmax(counts)])  # the most common: one odd track cannot move it

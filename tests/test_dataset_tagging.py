@@ -14,6 +14,8 @@ import pytest
 import idenet_infer
 from idenet_infer.dataset_tagging import DATASET_COLUMNS, DatasetError, read_events, tag_dataset
 from idenet_infer.recordings import discover_recordings
+from idenet_infer.tables import write_events, write_table
+from idenet_infer.tagger import Tagger
 from tests import scenes
 from tests.dataset_helpers import LAYOUT, by_pair, tagged_alone, untrained_model, write_dataset
 
@@ -145,7 +147,7 @@ def test_a_parts_path_taken_by_the_wrong_kind_of_entry_is_refused_naming_it(mode
     assert not (tmp_path / "events.csv").exists()
 
 
-def test_any_folder_of_track_files_is_a_dataset_and_the_output_inside_it_is_not_a_recording(model, tmp_path):
+def test_any_folder_of_track_files_is_a_dataset_and_tables_inside_it_are_not_recordings(model, tmp_path):
     folder = tmp_path / "my_recordings"
     folder.mkdir()
     scenes.write_csv(scenes.crossing(), folder / "morning.csv")
@@ -153,9 +155,15 @@ def test_any_folder_of_track_files_is_a_dataset_and_the_output_inside_it_is_not_
     scenes.write_csv(scenes.far_apart(), folder / "pedestrian_tracks_000.csv")
     out = folder / "events.csv"  # inside the dataset: its parts must not be picked up as recordings
 
+    tagger = Tagger(model)  # a single file's --out and --frames tables left beside the recordings
+    write_events(folder / "morning.events.csv", tagger.tag(folder / "morning.csv").to_rows())
+    results = tagger.tag(folder / "morning.csv")
+    write_table(folder / "morning.frames.csv", results.pairs, results.frame_columns)
+
     first = tag_dataset(folder, out, model=model)
     second = tag_dataset(folder, out, model=model)
     assert [(r.scenario, r.name) for r in first.done] == [("my_recordings", "evening"), ("my_recordings", "morning")]
+    assert not first.failed  # the frames table was tried as a recording and failed the run
     assert len(second.skipped) == 2 and not second.done and second.rows == 2
     assert [r["recording"] for r in read_events(out)] == ["evening", "morning"]
 

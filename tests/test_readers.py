@@ -94,8 +94,9 @@ def _write(path: Path, header: list[str], rows) -> Path:
     return path
 
 
-def write_ind(columns: dict[str, np.ndarray], folder: Path, hz: float = 25.0, klass: str = "car") -> Path:
-    """An inD-style recording (00_tracks.csv + meta files): heading in degrees, 0-based frames."""
+def write_ind(columns: dict[str, np.ndarray], folder: Path, hz: float = 25.0, klass: str | list[str] = "car") -> Path:
+    """An inD-style recording (00_tracks.csv + meta files): heading in degrees, 0-based frames; ``klass``
+    one class for all tracks or one per track."""
     ids = list(dict.fromkeys(columns["track_id"].tolist()))
     number = {tid: k for k, tid in enumerate(ids)}
     header = [
@@ -132,7 +133,7 @@ def write_ind(columns: dict[str, np.ndarray], folder: Path, hz: float = 25.0, kl
     _write(
         folder / "00_tracksMeta.csv",
         ["recordingId", "trackId", "width", "length", "class"],
-        [(0, k, 1.8, 4.6, klass) for k in range(len(ids))],
+        [(0, k, 1.8, 4.6, klass if isinstance(klass, str) else klass[k]) for k in range(len(ids))],
     )
     return _write(folder / "00_tracks.csv", header, rows)
 
@@ -185,6 +186,70 @@ def test_a_levelx_meta_file_is_refused_naming_the_tracks_file(tmp_path):
     path = _write(tmp_path / "07_tracksMeta.csv", ["trackId", "class"], [(0, "car")])
     with pytest.raises(ValueError, match=r"a levelXdata meta file; give the 07_tracks\.csv beside it"):
         load_tracks(path)
+
+
+def test_an_ind_pedestrian_of_size_zero_is_read_without_a_size_and_the_cars_still_pair(tmp_path, tagger):
+    scene = resampled(scenes.crossing(1.0), 25)
+    walker = {k: v[scene["track_id"] == scene["track_id"][0]].copy() for k, v in scene.items()}
+    walker["track_id"][:], walker["y"] = "9", walker["y"] + 30.0
+    walker["width"][:], walker["length"][:] = 0.0, 0.0  # what inD gives pedestrians and bicycles
+    both = {k: np.concatenate([scene[k], walker[k]]) for k in scene}
+    tracks = load_tracks(write_ind(both, tmp_path, klass=["car", "car", "pedestrian"]))
+    assert tracks.is_vehicle.tolist() == [True, True, False]
+    walking = tracks.track_of_row == 2
+    assert np.isnan(tracks.width[walking]).all() and (tracks.width[~walking] > 0).all()
+    assert [(p.track_id_1, p.track_id_2) for p in tagger.tag(tracks)] == [(0, 1)]
+
+
+def test_a_levelx_frame_rate_that_is_no_whole_number_of_ms_reads_over_a_long_recording(tmp_path):
+    hz, rows, header = 29.97, [], ["trackId", "frame", "xCenter", "yCenter", "heading", "width", "length"]
+    for k in range(60):  # a 3 s car every 2 s for two minutes: an interval estimated track by track drifts 2 ms
+        start = int(k * 2 * hz)
+        rows += [(k, start + f, 10.0 * f / hz, -50.0 - 4 * (k % 5), 0.0, 1.8, 4.6, 10.0, 0.0) for f in range(90)]
+    path = _write(tmp_path / "00_tracks.csv", [*header, "xVelocity", "yVelocity"], rows)
+    _write(tmp_path / "00_recordingMeta.csv", ["recordingId", "frameRate"], [(0, hz)])
+    _write(tmp_path / "00_tracksMeta.csv", ["trackId", "class"], [(k, "car") for k in range(60)])
+    assert load_tracks(path).frame_interval_ms == pytest.approx(1000 / hz, abs=1e-9)  # the meta file's
+
+
+@pytest.mark.parametrize(
+    ("meta", "content", "message"),
+    [
+        ("recordingMeta", "recordingId,frameRate\n0,inf\n", "00_recordingMeta.csv: frameRate inf is not a positive"),
+        ("tracksMeta", "trackId,class\n0,car\n1\n", "00_tracksMeta.csv: rows need trackId and class"),
+        ("recordingMeta", b"\xff\xfe\x00bad", "00_recordingMeta.csv: not a readable meta file"),
+    ],
+)
+def test_a_broken_levelx_meta_file_is_one_error_naming_it(tmp_path, meta, content, message):
+    path = write_ind(resampled(scenes.crossing(1.0), 25), tmp_path)
+    target = tmp_path / f"00_{meta}.csv"
+    target.write_bytes(content) if isinstance(content, bytes) else target.write_text(content)
+    with pytest.raises(TrackFileError, match=message):
+        load_tracks(path)
+
+
+def test_a_track_missing_from_the_tracks_meta_file_is_warned_about(tmp_path):
+    path = write_ind(resampled(scenes.crossing(1.0), 25), tmp_path)
+    (tmp_path / "00_tracksMeta.csv").write_text("recordingId,trackId,width,length,class\n0,0,1.8,4.6,car\n")
+    with pytest.warns(UserWarning, match="1 tracks are not in 00_tracksMeta.csv"):
+        tracks = load_tracks(path)
+    assert tracks.warnings[0] == f"{path}: 1 tracks are not in 00_tracksMeta.csv (1): type unknown, not paired"
+
+
+def test_a_gzipped_levelx_recording_finds_its_gzipped_meta_files_and_folder_mode_skips_them(tmp_path, tagger):
+    import gzip
+
+    from idenet_infer.dataset_tagging import tag_dataset
+
+    folder = tmp_path / "ind"
+    folder.mkdir()
+    write_ind(resampled(scenes.crossing(1.0), 25), folder)
+    for name in ("00_tracks.csv", "00_recordingMeta.csv", "00_tracksMeta.csv"):
+        (folder / f"{name}.gz").write_bytes(gzip.compress((folder / name).read_bytes()))
+        (folder / name).unlink()
+    assert load_tracks(folder / "00_tracks.csv.gz").ids == (0, 1)
+    report = tag_dataset(folder, tmp_path / "events.csv", model=tagger.path)
+    assert (len(report.done), len(report.failed)) == (1, 0)  # the tracks, not their meta files
 
 
 def write_cases(path: Path) -> Path:
