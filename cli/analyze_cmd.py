@@ -34,7 +34,7 @@ def analyze(
     max_test_pairs: Annotated[
         int | None, typer.Option("--max-test-pairs", min=1, help="Test pairs analysed (seeded subsample); default all.")
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the subsampling and of t-SNE.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the subsampling and of t-SNE.")] = 0,
 ) -> None:
     """Distance/speed space with per-type KDE, t-SNE of the what-features, type shares and patterns on
     train and test, each type's motion and order, and the training curves; the numbers behind them and
@@ -88,7 +88,7 @@ def type_check(
     noise_m: Annotated[
         float, typer.Option("--noise-m", min=0.0, max=100.0, help="Position noise (m) of the noise test, 0 to 100.")
     ] = 0.1,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the subsampling, rotations and noise.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the subsampling, rotations and noise.")] = 0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the report as JSON.")] = None,
     scenario: Annotated[
         list[str] | None,

@@ -40,7 +40,9 @@ def evaluate(
     ] = None,
     split: Annotated[str, typer.Option("--split", help="train, val or test.")] = "test",
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the metrics to this JSON file.")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the random rotations and the balanced subset.")] = 0,
+    seed: Annotated[
+        int, typer.Option("--seed", min=0, help="Seed of the random rotations and the balanced subset.")
+    ] = 0,
     baselines: Annotated[
         bool, typer.Option("--baselines", help="Score the no-learning baselines beside the network, every pair.")
     ] = False,

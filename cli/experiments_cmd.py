@@ -35,7 +35,7 @@ def experiments(
         int | None,
         typer.Option("--max-test", min=1, help="Test pairs per run (seeded subsample); default the whole test split."),
     ] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0)] = 0,
     work: Annotated[Path, typer.Option("--work", help="Folder for the runs' checkpoints.")] = DEFAULT_WORK,
 ) -> None:
     """ST-Block x setting x scenario grid, preprocessing and multi-task ablations, type shares.

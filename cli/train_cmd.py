@@ -27,9 +27,11 @@ def train(
             "--scenario", "-s", help="Scenario (full or short name, e.g. FT); repeat for several; default all cached."
         ),
     ] = None,
-    config: Annotated[str, typer.Option("--config", "-c", help="Preset: small (CPU, default) or paper.")] = "small",
+    config: Annotated[
+        str | None, typer.Option("--config", "-c", help="Preset of a new run: small (CPU, default) or paper.")
+    ] = None,
     epochs: Annotated[int | None, typer.Option("--epochs", min=1, help="Override the preset's epochs.")] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Override the preset's seed.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", min=0, help="Override the preset's seed.")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue from OUT/last.pt.")] = False,
     init: Annotated[
         Path | None,
@@ -91,34 +93,39 @@ def train(
 
     with user_errors():
         check_folder_output(out, "--out")
-    if resume and not (out / "last.pt").is_file():
-        fail(f"--resume: {out / 'last.pt'} does not exist")
+    recorded = _recorded_run(out, resume, finalize) if (resume or finalize) else None
     held = ", ".join(name for name in RUN_FILES if (out / name).exists())
     if held and not (resume or finalize):  # a forgotten --resume would overwrite hours of training
         if (out / "last.pt").is_file():
             fail(f"--out {out} already holds a training run ({held}): continue it with --resume, or train elsewhere")
         fail(f"--out {out} holds a run stopped before its last.pt ({held}): remove it, or train elsewhere")
+    if lr is not None and not (math.isfinite(lr) and lr > 0):
+        fail(f"--lr {lr}: the learning rate must be a positive finite number")
     with user_errors():
-        cfg = preset(config)
-        if without:
-            cfg = replace(cfg, model=without_inputs(cfg.model, without))
-        if hidden is not None:
-            cfg = replace(cfg, model=replace(cfg.model, hidden=hidden))
         cache = resolve_cache(data)
         names = resolve_scenarios(cache, scenario)
+    if recorded is not None:  # the run's own settings; a flag may repeat them, and --epochs extend a resumed run
+        cfg, names = _settings_of(recorded, names if scenario else None, names, config, lr, max_len, seed, types_only)
+        cfg = replace(cfg, epochs=epochs or cfg.epochs)
+    else:
+        with user_errors():
+            cfg = preset(config or "small")
+            if without:
+                cfg = replace(cfg, model=without_inputs(cfg.model, without))
+            if hidden is not None:
+                cfg = replace(cfg, model=replace(cfg.model, hidden=hidden))
+        cfg = replace(
+            cfg,
+            epochs=epochs or cfg.epochs,
+            seed=cfg.seed if seed is None else seed,
+            lr=cfg.lr if lr is None else lr,
+            max_len=max_len or cfg.max_len,
+            types_only=types_only,
+        )
+        if types_only and init is None:
+            fail("--types-only trains on top of a model: pass --init CHECKPOINT")
+    with user_errors():
         train_set, val_set = load_split(cache, names, "train"), load_split(cache, names, "val")
-    if lr is not None and not math.isfinite(lr):
-        fail(f"--lr {lr}: the learning rate must be a finite number")
-    cfg = replace(
-        cfg,
-        epochs=epochs or cfg.epochs,
-        seed=cfg.seed if seed is None else seed,
-        lr=cfg.lr if lr is None else lr,
-        max_len=max_len or cfg.max_len,
-        types_only=types_only,
-    )
-    if types_only and init is None:
-        fail("--types-only trains on top of a model: pass --init CHECKPOINT")
     if finalize:
         _finalize(out, train_set, val_set, cfg)
         return
@@ -136,11 +143,8 @@ def train(
         with user_errors():
             start = load_checkpoint(init).model
         info["init"] = str(init)
-    if resume:  # a damaged last.pt: one error line now, not a traceback from inside the training
-        from idenet_train.checkpoint import load_checkpoint
-
-        with user_errors():
-            started_from = load_checkpoint(out / "last.pt").data.get("init")
+    if recorded is not None and resume:
+        started_from = recorded.data.get("init")
         if not (out / "best.pt").is_file():  # saved before last.pt every epoch: removed since
             fail(f"--resume: {out / 'best.pt'} does not exist (the run's best epoch so far)")
         if init is not None and (started_from is None or Path(started_from).resolve() != init.resolve()):
@@ -152,10 +156,50 @@ def train(
     result = run_training(train_set, val_set, cfg, out, resume=resume, data_info=info, init=start)
     val = result.best.metrics["val"]
     typer.echo(
-        f"best epoch {result.best_epoch}: val whether acc {val['whether_acc']:.3f}, "
-        f"when IoU@0.6 acc {val['when_iou_acc']:.3f}; types {result.best.type_names}; "
+        f"best epoch {result.best_epoch}: val whether acc {_figure(val['whether_acc'])}, "
+        f"when IoU@0.6 acc {_figure(val['when_iou_acc'])}; types {result.best.type_names}; "
         f"{result.seconds / 60:.1f} min -> {out / 'best.pt'}"
     )
+
+
+def _figure(value: float | None) -> str:
+    """A validation figure to three places; ``n/a`` where there was nothing to score (no positive pair)."""
+    return "n/a" if value is None else f"{value:.3f}"
+
+
+def _recorded_run(out: Path, resume: bool, finalize: bool):
+    """The checkpoint whose settings ``--resume`` (``last.pt``) or ``--finalize`` (``best.pt``) continue; a
+    missing or damaged one is one error line now, not a traceback from inside the training."""
+    from idenet_train.checkpoint import load_checkpoint
+
+    flag, path = ("--resume", out / "last.pt") if resume else ("--finalize", out / "best.pt")
+    if not path.is_file():
+        fail(f"{flag}: {path} does not exist")
+    with user_errors():
+        return load_checkpoint(path)
+
+
+def _settings_of(recorded, names, cached, config, lr, max_len, seed, types_only):
+    """The training config and scenarios a run recorded (``names`` the ones asked for, None when not asked;
+    ``cached`` all of the cache's), refusing a flag that contradicts them: resuming or finalizing with
+    another preset, rate, crop, seed, kind of run or scenarios would mix two runs in one."""
+    from idenet_train.train import TrainConfig
+
+    cfg = TrainConfig.from_dict(recorded.train_config)
+    scenarios = list(recorded.data.get("scenarios") or [])
+    if config is not None:
+        fail("--config sets a new run's preset; a resumed or finalized run keeps its own")
+    asked = {"--lr": (lr, cfg.lr), "--max-len": (max_len, cfg.max_len), "--seed": (seed, cfg.seed)}
+    asked["--types-only"] = (True if types_only else None, cfg.types_only)
+    for flag, (value, own) in asked.items():
+        if value is not None and value != own:
+            fail(f"{flag} {value}: the run in the folder was trained with {own}")
+    if names is not None and sorted(names) != sorted(scenarios):
+        from idenet_infer.layout import short_name
+
+        own = ", ".join(map(short_name, scenarios)) or "none recorded"
+        fail(f"--scenario {', '.join(map(short_name, names))}: the run in the folder was trained on {own}")
+    return cfg, scenarios or cached  # a checkpoint from before scenarios were recorded: the cache's
 
 
 def _finalize(out: Path, train_set, val_set, cfg) -> None:
@@ -173,7 +217,8 @@ def _finalize(out: Path, train_set, val_set, cfg) -> None:
     save_checkpoint(path, best)
     val = best.metrics["val"]["every_pair"]
     typer.echo(
-        f"finalized {path}: val every-pair F1 {val['f1']:.3f}, when {val['when_iou_acc']:.3f}; types {best.type_names}"
+        f"finalized {path}: val every-pair F1 {_figure(val['f1'])}, when {_figure(val['when_iou_acc'])}; "
+        f"types {best.type_names}"
     )
 
 

@@ -72,12 +72,21 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a foreign file (UnpicklingError for a crafted one)
         raise CheckpointError(f"{path}: not an IDE-Net checkpoint ({type(err).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("format_version") != FORMAT_VERSION:
+    if not isinstance(payload, dict) or "format_version" not in payload:
         raise CheckpointError(f"{path}: not an IDE-Net checkpoint (format version {FORMAT_VERSION} expected)")
+    if payload["format_version"] != FORMAT_VERSION:
+        found = payload["format_version"]
+        newer = isinstance(found, int) and found > FORMAT_VERSION
+        raise CheckpointError(
+            f"{path}: an IDE-Net checkpoint of format version {found!r}, this idenet reads {FORMAT_VERSION}"
+            + (" (a newer idenet wrote it)" if newer else "")
+        )
     try:  # the right version with the wrong contents: a missing key, a foreign config, mismatched weights
         model = IDENet(ModelConfig(**payload["model_config"]))
         model.load_state_dict(payload["model_state"])
         model.eval()
+        if len(payload["type_names"]) != model.cfg.n_types:  # each name labels one of the what head's outputs
+            raise ValueError(f"{len(payload['type_names'])} type names for {model.cfg.n_types} types")
         return Checkpoint(
             model=model,
             type_names=payload["type_names"],

@@ -238,6 +238,26 @@ def test_resume_and_finalize_pass_the_refusal_and_resume_keeps_the_runs_own_star
     assert "Traceback" not in result.output
 
 
+def test_resume_and_finalize_keep_the_runs_own_settings_and_refuse_others(cache, tmp_path):
+    out = tmp_path / "run"
+    base = ("train", "--data", str(cache), "--out", str(out))
+    assert _cli(*base, "--scenario", "FT", "--epochs", "1", "--seed", "3").exit_code == 0
+    for flags, message in [
+        (["--scenario", "MA"], "--scenario MA: the run in the folder was trained on FT"),
+        (["--seed", "4"], "--seed 4: the run in the folder was trained with 3"),
+        (["--lr", "0.1"], "--lr 0.1: the run in the folder was trained with 0.003"),
+        (["--config", "paper"], "--config sets a new run's preset; a resumed or finalized run keeps its own"),
+    ]:
+        for mode in ("--resume", "--finalize"):
+            result = _cli(*base, mode, *flags)
+            assert result.exit_code == 1 and message in result.output, (mode, flags, result.output)
+    result = _cli(*base, "--resume", "--epochs", "2")  # no --scenario: the run's FT, not every cached one
+    assert result.exit_code == 0, result.output
+    ckpt = load_checkpoint(out / "last.pt")
+    assert ckpt.scenarios == ["DR_USA_Roundabout_FT"] and ckpt.train_config["seed"] == 3
+    assert ckpt.train_config["epochs"] == 2
+
+
 def test_train_without_an_input_trains_a_model_that_does_not_read_it(cache, tmp_path):
     out = tmp_path / "no-path"
     result = _cli(
@@ -325,7 +345,14 @@ def checkpoint(cache, tmp_path_factory):
         (["evaluate", "--baselines", "--data", "{cache}", "--results", "{tmp}/no/R.md"], "does not exist"),
         (["type-check", "{ckpt}", "--data", "{cache}", "--json", "{tmp}"], "is a folder, not a file"),
         (["train", "--data", "{cache}", "--out", "{tmp}/afile", "--epochs", "1"], "is a file, not a folder"),
-        (["train", "--data", "{cache}", "--out", "{tmp}/r", "--epochs", "1", "--lr", "inf"], "must be a finite"),
+        (
+            ["train", "--data", "{cache}", "--out", "{tmp}/r", "--epochs", "1", "--lr", "inf"],
+            "must be a positive finite",
+        ),
+        (
+            ["train", "--data", "{cache}", "--out", "{tmp}/r", "--epochs", "1", "--lr", "0"],
+            "--lr 0.0: the learning rate",
+        ),
         (
             ["train", "--data", "{cache}", "--out", "{tmp}/junk", "--epochs", "1", "--resume"],
             "not an IDE-Net checkpoint",

@@ -7,6 +7,7 @@ The files are crafted here with ``onnx`` and ``torch`` (the train extra); the SD
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -171,3 +172,25 @@ def test_the_shipped_checkpoint_loads_with_weights_only():
 
     ckpt = load_checkpoint(Path(__file__).resolve().parents[1] / "models" / "idenet.pt")
     assert ckpt.type_names == ["Yielding", "Noticing", "Caution"] and ckpt.frame_interval_ms == 100
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"format_version": 99}, "an IDE-Net checkpoint of format version 99, this idenet reads 2 (a newer idenet"),
+        (
+            {"type_names": ["Noticing", "Yielding"]},
+            "a damaged IDE-Net checkpoint (ValueError: 2 type names for 3 types)",
+        ),
+    ],
+)
+def test_a_checkpoint_of_another_version_or_with_the_wrong_type_count_is_refused_saying_so(tmp_path, change, message):
+    torch = pytest.importorskip("torch")
+    from idenet_train.checkpoint import CheckpointError, load_checkpoint
+
+    shipped = Path(__file__).resolve().parents[1] / "models" / "idenet.pt"
+    payload = torch.load(shipped, map_location="cpu", weights_only=True)
+    bad = tmp_path / "bad.pt"
+    torch.save({**payload, **change}, bad)
+    with pytest.raises(CheckpointError, match=re.escape(message)):
+        load_checkpoint(bad)
