@@ -401,7 +401,8 @@ def test_transfer_resumes_a_stopped_stage_and_refuses_one_on_other_scenarios(tmp
     tools.transfer.train_run(tmp_path, [GL, FT], run, "small", None)  # nothing there yet: a new run
     _checkpoint(run / "last.pt", [FT, GL], finished=False)  # stopped in its third epoch, say
     tools.transfer.train_run(tmp_path, [GL, FT], run, "small", None)
-    assert "--resume" not in calls[0] and "--resume" in calls[1]
+    assert "--resume" not in calls[0] and "--config" in calls[0]
+    assert "--resume" in calls[1] and "--config" not in calls[1]  # the run keeps its own preset
     with pytest.raises(DataError, match="a stopped run trained on FT, GL, not on GL, MA"):
         tools.transfer.train_run(tmp_path, [GL, MA], run, "small", None)
     with pytest.raises(DataError, match=r"a stopped run started from scratch, not from .*stage1/best\.pt"):

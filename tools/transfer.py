@@ -98,9 +98,9 @@ def train_run(
 ) -> None:
     """``idenet train`` on ``scenarios`` in a child process (its own memory, its progress on stderr); a run
     stopped in ``out`` is resumed from its ``last.pt`` (:func:`stopped_run`)."""
-    args = ["train", "--data", str(cache), "--config", config, "--out", str(out)]
-    if stopped_run(out, scenarios, init):
-        args.append("--resume")
+    args = ["train", "--data", str(cache), "--out", str(out)]
+    # a resumed run keeps the preset it recorded (idenet train refuses --config with --resume)
+    args += ["--resume"] if stopped_run(out, scenarios, init) else ["--config", config]
     args += [a for s in scenarios for a in ("--scenario", s)]
     for option, value in (("--epochs", epochs), ("--init", init), ("--lr", lr), ("--seed", seed)):
         if value is not None:
