@@ -32,13 +32,16 @@ def export(
     \b
       idenet export models/idenet.pt --out idenet_infer/model/idenet.onnx
     """
-    from idenet_export.pipeline import export_checkpoint
+    from idenet_export.pipeline import export_checkpoint, int8_path
 
     from ._options import check_not_input, check_writable
 
     with user_errors():  # ExportError is an IdenetError
         check_writable(out, "--out", (".onnx",))  # before the export and its parity check
         check_not_input(out, "--out", [checkpoint])
+        if int8:  # the twin is written too: the same checks, or a failure after the fp32 file is written
+            check_writable(int8_path(out), "--int8's twin", (".onnx",))
+            check_not_input(int8_path(out), "--int8's twin", [checkpoint])
         export_checkpoint(checkpoint, out, int8=int8, log=lambda msg: typer.echo(msg, err=True))
 
 

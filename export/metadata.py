@@ -11,7 +11,7 @@ import json
 
 import torch
 
-from idenet_infer.model_info import METADATA_FORMAT, METADATA_KEYS, OPTIONAL_KEYS, PREFIX
+from idenet_infer.model_info import METADATA_FORMAT, METADATA_KEYS, OPTIONAL_KEYS, PREFIX, ModelError, ModelInfo
 from idenet_infer.pairs import FEATURES
 from idenet_train.checkpoint import Checkpoint
 
@@ -90,4 +90,9 @@ def build_metadata(ckpt: Checkpoint, quantization: str = "none") -> dict[str, st
         "type_signature": type_signature(ckpt),
     }
     assert set(values) == set(METADATA_KEYS) | set(OPTIONAL_KEYS), "metadata out of step with idenet_infer.model_info"
-    return {PREFIX + k: json.dumps(v, sort_keys=True, default=str) for k, v in values.items()}
+    props = {PREFIX + k: json.dumps(v, sort_keys=True, default=str) for k, v in values.items()}
+    try:  # what the SDK would refuse on loading (a threshold of 1.5, a type named "when") is refused now
+        ModelInfo.from_metadata(props, "the export")
+    except ModelError as err:
+        raise ValueError(f"the checkpoint would export a model the SDK refuses: {err}") from None
+    return props

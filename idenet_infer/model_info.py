@@ -114,13 +114,20 @@ class ModelInfo:
         field = _Field(source, values)
         thresholds = field.get("thresholds", dict)
         type_names = field.names("type_names")
-        if len(type_names) < 1 or len(set(type_names)) != len(type_names) or "when" in type_names:
-            raise ModelError(f"{source}: metadata {PREFIX}type_names must be distinct names, got {escaped(type_names)}")
+        folded = [name.lower() for name in type_names]  # p_Yielding and p_yielding would be drawn as one type
+        if len(type_names) < 1 or len(set(folded)) != len(type_names) or {"when", "none"} & set(folded):
+            raise ModelError(
+                f"{source}: metadata {PREFIX}type_names must be distinct names (in any case), none of them "
+                f"'when' or 'none', got {escaped(type_names)}"
+            )
+        interval = field.number("frame_interval_ms", values["frame_interval_ms"], 1, 60_000)
+        if interval != int(interval):  # frames, steps and timestamps are whole ms
+            raise ModelError(f"{source}: metadata {PREFIX}frame_interval_ms must be whole ms, got {interval}")
         return cls(
             source=source,
             model_version=field.get("model_version", str),
             features=tuple(field.names("features")),
-            frame_interval_ms=int(field.number("frame_interval_ms", values["frame_interval_ms"], 1, 60_000)),
+            frame_interval_ms=int(interval),
             type_names=tuple(type_names),
             whether_threshold=field.number("thresholds.whether", thresholds.get("whether"), 0.0, 1.0),
             when_threshold=field.number("thresholds.when", thresholds.get("when"), 0.0, 1.0),

@@ -111,6 +111,11 @@ class Tagger:
             raise ModelError(f"{path}: graph maps {inputs} -> {outputs}, expected {INPUT_NAMES} -> {OUTPUT_NAMES}")
         if self.info.features != FEATURES:
             raise ModelError(f"{path}: model reads features {self.info.features}, this idenet_infer builds {FEATURES}")
+        types = self._session.get_outputs()[OUTPUT_NAMES.index("p_what")].shape[-1]
+        if isinstance(types, int) and types != len(self.type_names):  # else every batch would fail, or a pruned
+            raise ModelError(  # recording write frames with the wrong columns
+                f"{path}: metadata names {len(self.type_names)} types, the graph's p_what has {types}"
+            )
 
     @property
     def type_names(self) -> tuple[str, ...]:

@@ -7,6 +7,7 @@ shipped checkpoint.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -287,3 +288,25 @@ def test_to_onnx_traces_in_eval_mode_even_from_a_training_model() -> None:
     proto = to_onnx(Checkpoint(model, TYPES))
     assert not any(n.op_type == "Dropout" for n in proto.graph.node)
     assert model.training  # the caller's model is left as it was
+
+
+def test_export_refuses_a_checkpoint_whose_model_the_sdk_would_refuse(tmp_path: Path, scene_file: Path) -> None:
+    ckpt = load_checkpoint(tiny_checkpoint(tmp_path / "tiny.pt"))
+    bad = replace(ckpt, model=IDENet(replace(ckpt.config, whether_threshold=1.5)).eval())
+    save_checkpoint(tmp_path / "bad.pt", bad)
+    with pytest.raises(
+        ValueError, match=r"would export a model the SDK refuses: .*thresholds\.whether must be a number"
+    ):
+        export_checkpoint(tmp_path / "bad.pt", tmp_path / "bad.onnx", recordings=[scene_file])
+    assert not (tmp_path / "bad.onnx").exists()
+
+
+def test_export_int8_refuses_a_twin_that_would_overwrite_the_checkpoint(tmp_path: Path) -> None:
+    ckpt = tiny_checkpoint(tmp_path / "m.int8.onnx")  # a checkpoint named like the twin of m.onnx
+    before = ckpt.read_bytes()
+    app = typer.Typer()
+    export_cmd.register(app)
+    app.command("noop")(lambda: None)
+    result = CliRunner().invoke(app, ["export", str(ckpt), "--out", str(tmp_path / "m.onnx"), "--int8"])
+    assert result.exit_code == 1 and "--int8's twin" in result.stderr and "is the input" in result.stderr
+    assert ckpt.read_bytes() == before and not (tmp_path / "m.onnx").exists()

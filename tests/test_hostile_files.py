@@ -48,6 +48,10 @@ def with_metadata(tmp_path: Path, name: str, **changes: str | None) -> Path:
         ({"type_names": '"caution"'}, "idenet.type_names must be a list of names"),
         ({"type_names": '["a", "a", "b"]'}, "idenet.type_names must be distinct names"),
         ({"type_names": '["when", "b", "c"]'}, "idenet.type_names must be distinct names"),
+        ({"type_names": '["Yielding", "yielding", "c"]'}, "must be distinct names (in any case)"),  # one colour
+        ({"type_names": '["none", "b", "c"]'}, "none of them 'when' or 'none'"),  # drawn as no interaction
+        ({"type_names": '["a", "b"]'}, "metadata names 2 types, the graph's p_what has 3"),
+        ({"frame_interval_ms": "100.5"}, "idenet.frame_interval_ms must be whole ms, got 100.5"),
         ({"frame_interval_ms": '"100ms"'}, "idenet.frame_interval_ms must be a number from 1 to 60000"),
         ({"proximity_m": "NaN"}, "idenet.proximity_m must be a number from 0 to 1e+06, got NaN"),
         ({"features": '{"x": 1}'}, "idenet.features must be a list of names"),
