@@ -170,6 +170,11 @@ class Tracks:
         """The input's own frame ids of these frames (int64)."""
         return np.floor(self.frame_origin + np.asarray(frames) * self.frame_step + 0.5).astype(np.int64)
 
+    def frames_of(self, input_frames: np.ndarray) -> np.ndarray:
+        """These tracks' own frame numbers of the input's frame ids (the inverse of :meth:`input_frames`;
+        they differ where the input counts every second frame, or from another origin)."""
+        return np.floor((np.asarray(input_frames) - self.frame_origin) / self.frame_step + 0.5).astype(np.int64)
+
     @property
     def _ts_offset(self) -> float:
         return float(self.timestamp_ms[0] - self.frame_id[0] * self.frame_interval_ms) if len(self) else 0.0

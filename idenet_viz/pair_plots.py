@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import urllib.parse
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,7 +69,7 @@ class PairScene:
             if tid not in index:
                 raise KeyError(f"track {tid} is not in {tracks.source}")
         track = np.array([index[result.track_id_1], index[result.track_id_2]])
-        rows = rows_at(tracks, track[:, None], np.asarray(result.frames)[None, :])
+        rows = rows_at(tracks, track[:, None], tracks.frames_of(result.frames)[None, :])  # results: input ids
         size = []
         for values, default in ((tracks.length, DEFAULT_SIZE_M[0]), (tracks.width, DEFAULT_SIZE_M[1])):
             v = np.nanmedian(values[rows], axis=1) if np.isfinite(values[rows]).any() else np.full(2, np.nan)
@@ -186,20 +187,21 @@ def _draw_timeline(axes, result: PairResult, rule: tuple[int, int] | None, has_r
             ax.axvline(window.start_frame, color="black", lw=0.8, ls=":")
             ax.axvline(window.end_frame, color="black", lw=0.8, ls=":")
     per_frame = step_colours(result)
+    step = float(np.median(np.diff(frames))) if len(frames) > 1 else 1.0  # input frames per step: 2.5 at 25 Hz
     ax_win.broken_barh(
-        [(f - 0.5, 1.0) for f in frames[inside]],
+        [(f - step / 2, step) for f in frames[inside]],
         (1.1, 0.8),
         facecolors=[c for c, i in zip(per_frame, inside, strict=True) if i],
     )
     if rule is not None:
-        ax_win.broken_barh([(rule[0] - 0.5, rule[1] - rule[0] + 1.0)], (0.1, 0.8), facecolors=RULE_COLOUR)
+        ax_win.broken_barh([(rule[0] - step / 2, rule[1] - rule[0] + step)], (0.1, 0.8), facecolors=RULE_COLOUR)
     if window is None:
         ax_win.text(frames.mean(), 1.5, "no predicted window", ha="center", va="center", fontsize=8)
     if has_rule and rule is None:
         ax_win.text(frames.mean(), 0.5, "rules: no window", ha="center", va="center", fontsize=8)
     ax_win.set_ylim(0, 2)
     ax_win.set_yticks([0.5, 1.5] if has_rule else [1.5], ["rules", "IDE-Net"] if has_rule else ["IDE-Net"], fontsize=8)
-    ax_win.set_xlim(frames[0] - 0.5, frames[-1] + 0.5)
+    ax_win.set_xlim(frames[0] - step / 2, frames[-1] + step / 2)
     ax_win.set_xlabel("frame")
     for ax in (ax_when, ax_types):
         ax.tick_params(labelbottom=False)
@@ -306,6 +308,13 @@ def animate_pair(
     return path
 
 
+def picture_stem(id1: object, id2: object) -> str:
+    """``<id1>-<id2>``, each id percent-encoded where it is not a letter, digit, ``_``, ``.`` or ``~``: one
+    file name per pair (pairs a-b|c and a|b-c, or ids a/b and a_b, would otherwise share one), safe in any
+    folder; plain ids such as ``12`` stay as they are."""
+    return "-".join(urllib.parse.quote(str(i), safe="").replace("-", "%2D") for i in (id1, id2))
+
+
 def plot_pair_results(
     tracks: Tracks,
     results: TagResults | Iterable[PairResult],
@@ -336,7 +345,7 @@ def plot_pair_results(
     for result in results:
         if interacting_only and not result.interacting:
             continue
-        stem = f"{result.track_id_1}-{result.track_id_2}".replace("/", "_")
+        stem = picture_stem(result.track_id_1, result.track_id_2)
         written.append(plot_pair(tracks, result, out / f"{stem}.png", map_path, rule_windows, model_name))
         if gif:
             written.append(animate_pair(tracks, result, out / f"{stem}.gif", map_path, rule_windows, model_name))

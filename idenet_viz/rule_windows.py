@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable
 
+import numpy as np
+
 from idenet_infer.pairs import pairs_by_ids
 from idenet_infer.tracks import Tracks
 from idenet_viz.pair_plots import RuleWindows
@@ -18,8 +20,8 @@ from idenet_viz.pair_plots import RuleWindows
 def rule_windows(
     tracks: Tracks, pair_ids: Iterable[tuple[str, str]], map_path: str | os.PathLike | None
 ) -> RuleWindows:
-    """Per pair ``(track_id_1, track_id_2)``: ``(start_frame, end_frame)`` of the rule window, or None where
-    the rules call the pair not interacting or not sure."""
+    """Per pair ``(track_id_1, track_id_2)``: ``(start_frame, end_frame)`` of the rule window in the input's
+    frame ids (as results give them), or None where the rules call the pair not interacting or not sure."""
     from idenet_train.labels import POSITIVE, LabelConfig, combine, pair_steps, stop_rule, ttc_rule
     from idenet_viz.map_layer import load_scenario_map
 
@@ -36,5 +38,6 @@ def rule_windows(
     for k, key in enumerate(wanted):
         first = int(pairs.first_frame[k])
         positive = labels.whether[k] == POSITIVE and labels.start[k] >= 0
-        windows[key] = (first + int(labels.start[k]), first + int(labels.end[k])) if positive else None
+        ends = tracks.input_frames(np.array([first + labels.start[k], first + labels.end[k]]))  # as results give
+        windows[key] = (int(ends[0]), int(ends[1])) if positive else None
     return windows

@@ -392,3 +392,30 @@ def test_a_recording_lies_on_its_own_map_and_off_another_scenarios(data_root):
     own = off_map_share(data_root / "maps" / "DR_USA_Roundabout_FT.osm", tracks.x, tracks.y)
     other = off_map_share(data_root / "maps" / "DR_USA_Intersection_MA.osm", tracks.x, tracks.y)
     assert own < 0.02 < WRONG_MAP_SHARE < 0.3 < other  # measured 0.014 and 0.334
+
+
+def test_a_recording_that_counts_every_second_frame_is_drawn_from_the_right_rows():
+    from idenet_infer import Tagger
+    from idenet_viz.rule_windows import rule_windows
+
+    scene = dict(scenes.crossing(1.0))
+    doubled = dict(scene, frame_id=scene["frame_id"] * 2)  # ids 2, 4, 6, ... 100 ms apart
+    tagger = Tagger()
+    plain, sparse = tracks_from_columns(scene), tracks_from_columns(doubled)
+    a, b = tagger.tag(plain)[0], tagger.tag(sparse)[0]
+    assert b.frames.tolist() == (a.frames * 2).tolist()
+    here, there = pair_plots.PairScene.from_tracks(plain, a), pair_plots.PairScene.from_tracks(sparse, b)
+    np.testing.assert_array_equal(there.x, here.x)  # the same rows, not those of frames 2 f
+    np.testing.assert_array_equal(there.y, here.y)
+    (first,) = rule_windows(plain, [("1", "2")], None).values()
+    (second,) = rule_windows(sparse, [("1", "2")], None).values()
+    assert first is not None and second == (2 * first[0], 2 * first[1])  # in the input's ids, as results give
+
+
+def test_every_pair_gets_a_picture_file_of_its_own():
+    from idenet_viz.pair_plots import picture_stem
+
+    assert picture_stem(12, 15) == "12-15"  # plain ids stay readable
+    pairs = [("a-b", "c"), ("a", "b-c"), ("a/b", "c"), ("a_b", "c"), ("a%2Fb", "c")]
+    stems = [picture_stem(*p) for p in pairs]
+    assert len(set(stems)) == len(pairs) and all("/" not in s for s in stems)  # one file each, in the folder
