@@ -16,7 +16,8 @@ when none); a pair decided not interacting has no window, as ``idenet-tag`` repo
   window with the box for the map's front zone); where that never fires, ``window_input`` decides. Its
   constants are fitted by grid search on training recordings (:func:`fit_standstill`, every-pair F1);
   :data:`FITTED` holds the fit on all training recordings of the five scenarios;
-- ``network``: a checkpoint's ``p_whether > 0.5`` and the longest run of ``p_when > 0.5``.
+- ``network``: a checkpoint's ``p_whether`` above its ``whether_threshold`` and the longest run of
+  ``p_when > 0.5``.
 
 :func:`baseline_table` scores them all on every pair (:func:`idenet_train.evaluate.every_pair_metrics`) and
 on the paper's balanced subset (:func:`idenet_train.evaluate.whether_when_metrics`). Everything runs over

@@ -241,10 +241,31 @@ def _load_one(path: Path) -> Samples:
 
     try:
         with np.load(path, allow_pickle=False) as data:
-            return Samples(**{f.name: data[f.name] for f in fields(Samples)})
+            samples = Samples(**{f.name: data[f.name] for f in fields(Samples)})
+        _check_shapes(samples)
+        return samples
     except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as err:
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise DataError(f"{path}: not a readable label cache file ({reason}); rerun `idenet label`") from None
+
+
+def _check_shapes(samples: Samples) -> None:
+    """``ValueError`` unless the arrays fit together: features of this version's inputs, offsets from 0 up
+    to the features' steps, one value per pair in every other array (a cache of another version, or one
+    damaged, would otherwise fail deep inside training, or train on wrong pair boundaries)."""
+    from idenet_infer.pairs import FEATURES
+
+    if samples.features.ndim != 3 or samples.features.shape[1:] != (2, len(FEATURES)):
+        raise ValueError(f"features of shape {samples.features.shape}, this idenet builds [S, 2, {len(FEATURES)}]")
+    offsets = samples.offsets
+    n = len(offsets) - 1  # the pairs the offsets cut: every other array holds one value per pair
+    if offsets.ndim != 1 or n < 0 or offsets[0] != 0 or offsets[-1] != len(samples.features):
+        raise ValueError(f"offsets do not cut the {len(samples.features)} steps into pairs")
+    if np.any(np.diff(offsets) < 1):
+        raise ValueError("offsets do not cut the steps into pairs of at least one step")
+    for f in fields(Samples):
+        if f.name not in ("features", "offsets") and len(getattr(samples, f.name)) != n:
+            raise ValueError(f"{f.name} holds {len(getattr(samples, f.name))} values for {n} pairs")
 
 
 def load_samples(

@@ -1,7 +1,8 @@
 """Evaluation of a trained IDE-Net on whole pairs: whether/when accuracy, type shares and confidence.
 
 Definitions (the paper's, made exact where it is silent):
-- whether accuracy: over pairs labelled 0/1, predicted interacting when p_whether > 0.5;
+- whether accuracy: over pairs labelled 0/1, predicted interacting when p_whether is above the model's
+  ``whether_threshold`` (fitted on validation; 0.5 before a run is finalized);
 - when IoU@0.6 accuracy: over positive pairs with a labelled window; the predicted window is the
   **longest run of consecutive steps with p_when > 0.5** (no run: IoU 0); correct when IoU > 0.6;
 - type shares: argmax type over the steps inside every pair's predicted window;

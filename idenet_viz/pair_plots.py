@@ -288,7 +288,9 @@ def animate_pair(
     (link,) = ax_map.plot(scene.x[:, 0], scene.y[:, 0], zorder=5)
     cursors = [ax.axvline(result.frames[0], color="#d62728", lw=1.0) for ax in timeline]
     skip = max(1, math.ceil(len(result.frames) / (max_frames or MAX_GIF_FRAMES)))
-    frame_ms = tracks.frame_interval_ms * skip
+    # the result's steps, not the input's frames: 100 ms apart however often the recording samples
+    step_ms = float(np.median(np.diff(result.timestamps_ms))) if len(result.frames) > 1 else tracks.frame_interval_ms
+    frame_ms = step_ms * skip
     path = Path(path)
     writer = PillowWriter(fps=1000.0 / frame_ms)
     with tempfile.TemporaryDirectory() as staging:  # Pillow writes by file name: staged, then written atomically

@@ -295,3 +295,23 @@ def test_a_scenario_named_twice_is_loaded_once(tmp_path):
     root, out = _fake_root(tmp_path), tmp_path / "cache"
     build_cache(out, root, ["XX"])
     assert resolve_scenarios(out, ["XX", "xx", "DR_USA_Roundabout_XX"]) == ["DR_USA_Roundabout_XX"]
+
+
+@pytest.mark.parametrize(
+    ("damage", "reason"),
+    [
+        (lambda s: {"features": s.features[..., :6]}, "features of shape"),  # a cache from before widths
+        (lambda s: {"whether": s.whether[:-1]}, "whether holds"),
+        (lambda s: {"offsets": s.offsets + 5}, "offsets do not cut"),  # would train on wrong pair boundaries
+    ],
+)
+def test_a_cache_file_of_another_version_or_with_arrays_that_do_not_fit_is_refused(tmp_path, damage, reason):
+    from dataclasses import replace
+
+    from tests.synthetic_samples import make_samples
+
+    path = tmp_path / "FT" / "vehicle_tracks_002.npz"
+    samples = make_samples(6, seed=0, scenario="FT", recording="vehicle_tracks_002")
+    save_samples(replace(samples, **damage(samples)), path)
+    with pytest.raises(DataError, match=f"{path}: not a readable label cache file \\({reason}"):
+        load_samples(tmp_path)

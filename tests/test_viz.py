@@ -419,3 +419,17 @@ def test_every_pair_gets_a_picture_file_of_its_own():
     pairs = [("a-b", "c"), ("a", "b-c"), ("a/b", "c"), ("a_b", "c"), ("a%2Fb", "c")]
     stems = [picture_stem(*p) for p in pairs]
     assert len(set(stems)) == len(pairs) and all("/" not in s for s in stems)  # one file each, in the folder
+
+
+def test_a_gif_of_a_25_hz_recording_plays_at_the_speed_of_the_pair(tmp_path):
+    from PIL import Image
+
+    from idenet_infer import Tagger
+    from tests.test_readers import resampled
+
+    tracks = tracks_from_columns(resampled(scenes.crossing(1.0), 25), source="x.csv")
+    result = Tagger().tag(tracks)[0]  # 100 ms steps, in the input's 40 ms frame ids
+    gif = pair_plots.animate_pair(tracks, result, tmp_path / "p.gif", max_frames=10)
+    skip = -(-len(result.frames) // 10)
+    with Image.open(gif) as im:
+        assert im.info["duration"] == pytest.approx(100 * skip, abs=10)  # not 40 ms a step: 2.5x too fast
