@@ -164,6 +164,11 @@ def _tag_loaded(tagger: Tagger, tracks: Tracks | Cases, options: TagOptions) -> 
     return results
 
 
+#: About how long one pair's GIF takes on the 2-core VM (the help says so), and from how many pairs a run
+#: with --gif says how long it will take before it starts.
+GIF_SECONDS, GIF_NOTE_PAIRS = 25, 5
+
+
 def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
     """Draw the interacting pairs (or every pair the user named), one call per pair for the progress bar.
 
@@ -184,6 +189,12 @@ def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
         if off > wrong_map_share(map_path):
             _say(f"warning: {off:.0%} of the positions lie off the lanes of {map_path}: is it this recording's map?")
         windows = rule_windows(tracks, [(p.track_id_1, p.track_id_2) for p in chosen], map_path)
+    if options.gif and len(chosen) > GIF_NOTE_PAIRS:  # 232 interacting pairs of MA 000 would take 70 minutes
+        minutes = len(chosen) * GIF_SECONDS / 60
+        _say(
+            f"note: --gif draws about {GIF_SECONDS} s per pair: {len(chosen)} pairs take about {minutes:.0f} min "
+            "(--pairs draws only those named)"
+        )
     options.plot.mkdir(exist_ok=True)  # also when no pair interacts: the folder asked for exists
     written: list[Path] = []
     with _bar("plotting", "pairs") as bar:
@@ -312,7 +323,10 @@ def tag(
         ),
     ] = None,
     gif: Annotated[
-        bool, typer.Option("--gif", help="With --plot, also an animated DIR/<id1>-<id2>.gif (slow: ~25 s per pair).")
+        bool,
+        typer.Option(
+            "--gif", help=f"With --plot, also an animated DIR/<id1>-<id2>.gif (slow: ~{GIF_SECONDS} s per pair)."
+        ),
     ] = False,
     workers: Annotated[
         int, typer.Option("--workers", help="A folder: recordings tagged at once (processes, or Ray actors).")

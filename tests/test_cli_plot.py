@@ -69,6 +69,22 @@ def test_gif_writes_an_animation_beside_the_picture(
     assert (tmp_path / "01-02.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
 
 
+def test_gif_of_many_pairs_says_how_long_it_will_take_before_it_starts(
+    recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import idenet_cli.tag
+
+    import idenet_viz
+
+    drawn = []
+    monkeypatch.setattr(idenet_cli.tag, "GIF_NOTE_PAIRS", 1)
+    monkeypatch.setattr(idenet_viz, "plot_pair_results", lambda tracks, results, *a, **k: drawn.append(1) or [])
+    result = invoke(recording, "--plot", tmp_path, "--pairs", "01-02,11-12", "--gif")
+    assert result.exit_code == 0, result.stderr
+    note = "note: --gif draws about 25 s per pair: 2 pairs take about 1 min (--pairs draws only those named)"
+    assert note in result.stderr and len(drawn) == 2
+
+
 def test_map_is_found_in_the_dataset_layout_and_brings_the_rule_windows(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
