@@ -103,6 +103,7 @@ class PairExplanation:
     stop_applies: bool
     combined: RuleLabels  # the label (one entry)
     rules: int  # RULE_*: which rules call the pair positive
+    step_ms: float = 100.0  # the recording's frame interval: a step is one of its frames
 
     @property
     def whether(self) -> int:
@@ -264,6 +265,7 @@ def explain_pair(
         stop_applies=bool(stop.applies[0]),
         combined=combined,
         rules=int(positive_rules(ttc.labels, stop)[0]),
+        step_ms=float(tracks.frame_interval_ms),
     )
     return explanation
 

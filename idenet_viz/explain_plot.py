@@ -73,7 +73,7 @@ def draw_explanation(fig, explanation, tracks: Tracks, map_path: str | os.PathLi
         bottom.plot(e.ttc.min_step, min(e.ttc.min_interval_s, TTC_CLIP_S), "v", color="black")
     bottom.set_xlim(0, max(e.n_steps - 1, 1))
     bottom.set_ylim(0, TTC_CLIP_S)
-    bottom.set_xlabel(f"step (0.1 s) from frame {e.first_frame}")
+    bottom.set_xlabel(f"step ({e.step_ms / 1000:g} s) from frame {e.first_frame}")
     bottom.set_ylabel("s")
     bottom.legend(loc="upper right", fontsize=7, ncols=2)
 

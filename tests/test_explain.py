@@ -195,3 +195,17 @@ def test_a_real_pair_is_explained_with_the_cached_label(data_root):
     # car 63 waits 7.3 s at MA's stop line 10036 while car 65 never enters its front zone: the TTC rule decides
     assert [(s.car, round(s.duration_s, 1), s.stop_position.id) for s in e.stops] == [(0, 7.3, 10036), (1, 1.5, 10035)]
     assert e.rules == RULE_TTC and e.ttc.min_interval_s < 0.05
+
+
+def test_the_explain_picture_labels_its_steps_with_the_recordings_frame_interval():
+    pytest.importorskip("matplotlib")
+    from idenet_viz.explain_plot import draw_explanation
+    from idenet_viz.style import new_figure
+    from tests.test_readers import resampled
+
+    tracks = tracks_from_columns(resampled(scenes.crossing(1.0), 25))
+    e = explain_pair(tracks, ("1", "2"), [])
+    assert e.step_ms == 40.0  # a step of a 25 Hz recording is 0.04 s, not the model's 0.1 s
+    fig = new_figure(7.0, 8.0)
+    draw_explanation(fig, e, tracks)
+    assert any(ax.get_xlabel().startswith("step (0.04 s) from frame") for ax in fig.axes)
