@@ -73,6 +73,7 @@ def evaluate(
     """
     from idenet_train.cache import load_split, resolve_cache, resolve_scenarios
     from idenet_train.checkpoint import load_checkpoint
+    from idenet_train.dataset import cache_files
 
     if split not in ("train", "val", "test"):
         fail(f"--split must be train, val or test, not {split!r}")
@@ -91,7 +92,9 @@ def evaluate(
         ckpt = load_checkpoint(checkpoint) if checkpoint is not None else None
         cache = resolve_cache(data)
         names = resolve_scenarios(cache, scenario)
-        splits = [split] if baselines else list(dict.fromkeys(["train", split]))
+        # the training pairs give the type shares beside the split's; a cache of test recordings alone has none
+        with_train = not baselines and bool(cache_files(cache, names, "train"))
+        splits = list(dict.fromkeys((["train"] if with_train else []) + [split]))
         sets = {s: load_split(cache, names, s) for s in splits}
     loaded = ", ".join(f"{len(samples):,} {s} pairs" for s, samples in sets.items())
     typer.echo(f"scoring {loaded} of {len(names)} scenario(s) from {cache}", err=True)
@@ -147,7 +150,7 @@ def _baselines(samples, ckpt, cache: Path, names: list[str], refit: bool, seed: 
 
 
 def format_report(result: dict, split: str) -> str:
-    m, train = result[split], result["train"]
+    m, train = result[split], result.get("train")
     e = m["every_pair"]
     lines = [
         f"{split}: {m['n_labelled']} labelled pairs, {m['n_positive']} positives (balanced subset)",
@@ -159,9 +162,15 @@ def format_report(result: dict, split: str) -> str:
         "    F1 per scenario: " + ", ".join(f"{_short(s)} {_f(v['f1'])}" for s, v in e["scenarios"].items()),
         f"  confident window steps    {_f(m['confident_share'])}   (top type prob > 0.9)",
         f"  rotation agreement        {_f(m['rotation_agreement'])}",
-        "  type shares over window steps (train / " + split + "):",
-        *(f"    {k:<10} {_f(train['type_shares_named'][k])} / {_f(v)}" for k, v in m["type_shares_named"].items()),
     ]
+    if train is not None:
+        lines.append("  type shares over window steps (train / " + split + "):")
+        lines += [
+            f"    {k:<10} {_f(train['type_shares_named'][k])} / {_f(v)}" for k, v in m["type_shares_named"].items()
+        ]
+    else:  # no training recordings in the cache
+        lines.append(f"  type shares over window steps ({split}):")
+        lines += [f"    {k:<10} {_f(v)}" for k, v in m["type_shares_named"].items()]
     return "\n".join(lines)
 
 

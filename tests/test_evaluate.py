@@ -403,3 +403,17 @@ def test_a_damaged_checkpoint_is_one_error_line_naming_it(checkpoint, cache, tmp
         result = _cli(*args)
         assert result.exit_code == 1 and f"{bad}: a damaged IDE-Net checkpoint" in result.output, result.output
         assert "Traceback" not in result.output
+
+
+def test_evaluate_scores_a_cache_of_test_recordings_alone(cache, tmp_path):
+    import shutil
+
+    model = tmp_path / "run"
+    assert _cli("train", "--data", str(cache), "--scenario", "FT", "--out", str(model), "--epochs", "1").exit_code == 0
+    only_test = tmp_path / "test_only"
+    for path in cache.glob("*/vehicle_tracks_000.npz"):  # index % 10 == 0: test
+        (only_test / path.parent.name).mkdir(parents=True)
+        shutil.copy(path, only_test / path.parent.name / path.name)
+    result = _cli("evaluate", str(model / "best.pt"), "--data", str(only_test))
+    assert result.exit_code == 0, result.output  # it was refused: no train samples
+    assert "type shares over window steps (test):" in result.output
