@@ -127,7 +127,7 @@ def train(
     with user_errors():
         train_set, val_set = load_split(cache, names, "train"), load_split(cache, names, "val")
     if finalize:
-        _finalize(out, train_set, val_set, cfg)
+        _finalize(out, recorded, train_set, val_set, cfg)
         return
     info = data_info(cache, names, train_set, val_set)
     typer.echo(
@@ -147,7 +147,7 @@ def train(
         started_from = recorded.data.get("init")
         if not (out / "best.pt").is_file():  # saved before last.pt every epoch: removed since
             fail(f"--resume: {out / 'best.pt'} does not exist (the run's best epoch so far)")
-        if init is not None and (started_from is None or Path(started_from).resolve() != init.resolve()):
+        if init is not None and not recorded.started_from(init):
             # the weights continue from last.pt: an --init of another start would be recorded, not used
             fail(f"--resume continues the run in {out}, started from {started_from or 'scratch'}, not --init {init}")
         info.pop("init", None)
@@ -186,7 +186,7 @@ def _settings_of(recorded, names, cached, config, lr, max_len, seed, types_only)
     from idenet_train.train import TrainConfig
 
     cfg = TrainConfig.from_dict(recorded.train_config)
-    scenarios = list(recorded.data.get("scenarios") or [])
+    scenarios = recorded.scenarios
     if config is not None:
         fail("--config sets a new run's preset; a resumed or finalized run keeps its own")
     asked = {"--lr": (lr, cfg.lr), "--max-len": (max_len, cfg.max_len), "--seed": (seed, cfg.seed)}
@@ -194,7 +194,7 @@ def _settings_of(recorded, names, cached, config, lr, max_len, seed, types_only)
     for flag, (value, own) in asked.items():
         if value is not None and value != own:
             fail(f"{flag} {value}: the run in the folder was trained with {own}")
-    if names is not None and sorted(names) != sorted(scenarios):
+    if names is not None and not recorded.trained_on(names):
         from idenet_infer.layout import short_name
 
         own = ", ".join(map(short_name, scenarios)) or "none recorded"
@@ -202,16 +202,13 @@ def _settings_of(recorded, names, cached, config, lr, max_len, seed, types_only)
     return cfg, scenarios or cached  # a checkpoint from before scenarios were recorded: the cache's
 
 
-def _finalize(out: Path, train_set, val_set, cfg) -> None:
-    """``--finalize``: the end of a training run, on the run's best checkpoint as it stands."""
-    from idenet_train.checkpoint import load_checkpoint, save_checkpoint
+def _finalize(out: Path, ckpt, train_set, val_set, cfg) -> None:
+    """``--finalize``: the end of a training run, on the run's best checkpoint ``ckpt`` (``out/best.pt``, read
+    and checked by :func:`_recorded_run`) as it stands."""
+    from idenet_train.checkpoint import save_checkpoint
     from idenet_train.train import finalize
 
     path = out / "best.pt"
-    if not path.is_file():
-        fail(f"--finalize: {path} does not exist")
-    with user_errors():
-        ckpt = load_checkpoint(path)
     best = finalize(ckpt, train_set, val_set, cfg)
     best.metrics.setdefault("best_epoch", best.metrics.get("epoch"))
     save_checkpoint(path, best)

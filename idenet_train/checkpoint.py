@@ -43,6 +43,18 @@ class Checkpoint:
         """The scenarios it was trained on (``data["scenarios"]``; empty where it records none)."""
         return [str(s) for s in self.data.get("scenarios") or []]
 
+    def trained_on(self, scenarios: list[str]) -> bool:
+        """Whether it was trained on exactly ``scenarios``, in any order."""
+        return sorted(self.scenarios) == sorted(scenarios)
+
+    def started_from(self, init: str | os.PathLike | None) -> bool:
+        """Whether its run started from the checkpoint ``init`` (None: from scratch), as ``data["init"]``
+        records it; paths compare resolved, so a relative and an absolute path name the same start."""
+        recorded = self.data.get("init")
+        if recorded is None or init is None:
+            return recorded is None and init is None
+        return Path(recorded).resolve() == Path(init).resolve()
+
 
 def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint) -> None:
     """Write atomically (temp file then rename) so an interrupted run never leaves a broken checkpoint."""

@@ -130,26 +130,14 @@ def stopped_run(out: Path, scenarios: list[str], init: Path | None) -> bool:
         last = load_checkpoint(out / "last.pt")
     except ValueError as err:  # CheckpointError: the message names the file
         raise DataError(f"{err}; {remove}") from None
-    if not same_scenarios(last.scenarios, scenarios):
+    if not last.trained_on(scenarios):
         raise DataError(
             f"{out}: a stopped run trained on {names_of(last.scenarios)}, not on {names_of(scenarios)}; {remove}"
         )
-    if not same_start(last.data.get("init"), init):
+    if not last.started_from(init):
         started = last.data.get("init") or "scratch"
         raise DataError(f"{out}: a stopped run started from {started}, not from {init or 'scratch'}; {remove}")
     return True
-
-
-def same_scenarios(a: list[str], b: list[str]) -> bool:
-    return sorted(a) == sorted(b)
-
-
-def same_start(recorded: str | None, init: str | os.PathLike | None) -> bool:
-    """Whether a run that records ``recorded`` as its ``--init`` (None: from scratch) started from ``init``;
-    paths compare resolved, so a relative and an absolute ``--out`` name the same start."""
-    if recorded is None or init is None:
-        return recorded is None and init is None
-    return Path(recorded).resolve() == Path(init).resolve()
 
 
 def train_recipe(
@@ -179,7 +167,7 @@ def finished(checkpoint: Path, sources: list[str] | None = None) -> bool:
     ckpt = load_checkpoint(checkpoint)
     if not finalized(ckpt):
         return False
-    if sources is not None and not same_scenarios(ckpt.scenarios, sources):
+    if sources is not None and not ckpt.trained_on(sources):
         raise DataError(
             f"{checkpoint}: a finished run trained on {names_of(ckpt.scenarios)}, not on "
             f"{names_of(sources)}; give another --out, or remove it to train again"
