@@ -156,16 +156,14 @@ def _read_meta(path: Path) -> list[dict[str, str]]:
 def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
     """A highD/inD/rounD/exiD ``XX_tracks.csv`` with its ``XX_tracksMeta.csv`` and ``XX_recordingMeta.csv``."""
     stem = _levelx_stem(path)
-    recording_meta = _read_meta(_beside(path, f"{stem}_recordingMeta.csv"))
-    tracks_meta = _read_meta(_beside(path, f"{stem}_tracksMeta.csv"))
+    recording_path, tracks_path = _beside(path, f"{stem}_recordingMeta.csv"), _beside(path, f"{stem}_tracksMeta.csv")
+    recording_meta, tracks_meta = _read_meta(recording_path), _read_meta(tracks_path)
     try:
         frame_rate = float(recording_meta[0]["frameRate"])
     except (IndexError, KeyError, ValueError):
-        raise TrackFileError(f"{path.with_name(stem + '_recordingMeta.csv')}: no frameRate") from None
+        raise TrackFileError(f"{recording_path}: no frameRate") from None
     if not 0 < frame_rate < math.inf:
-        raise TrackFileError(
-            f"{path.with_name(stem + '_recordingMeta.csv')}: frameRate {frame_rate} is not a positive number"
-        )
+        raise TrackFileError(f"{recording_path}: frameRate {frame_rate} is not a positive number")
     highd = "xCenter" not in read_header(path)
     id_column = "id" if highd else "trackId"
     if highd:  # bounding box corner and extent; no heading
@@ -181,13 +179,13 @@ def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
         except (TypeError, ValueError):
             kind = ""
         if not kind:
-            raise TrackFileError(f"{path.with_name(stem + '_tracksMeta.csv')}: rows need {id_column} and class")
+            raise TrackFileError(f"{tracks_path}: rows need {id_column} and class")
     track_id = cols[id_column].astype(np.int64)
     frame = cols["frame"]
     timestamp = np.round(frame * (1000.0 / frame_rate))
-    unlisted = sorted(set(np.unique(track_id).tolist()) - classes.keys())
-    agent = np.array([classes.get(int(t), "unknown") for t in np.unique(track_id)], dtype=str)
-    agent_type = agent[np.searchsorted(np.unique(track_id), track_id)]
+    ids, rank = np.unique(track_id, return_inverse=True)
+    unlisted = sorted(set(ids.tolist()) - classes.keys())
+    agent_type = np.array([classes.get(int(t), "unknown") for t in ids], dtype=str)[rank.reshape(-1)]
     if highd:
         length, width = cols["width"], cols["height"]
         x, y = cols["x"] + length / 2, cols["y"] + width / 2
@@ -215,7 +213,7 @@ def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
         return tracks
     # "unknown" is no vehicle class: those tracks would never be paired, without a word
     shown = ", ".join(map(str, unlisted[:5])) + (", ..." if len(unlisted) > 5 else "")
-    note = f"{path}: {len(unlisted)} tracks are not in {stem}_tracksMeta.csv ({shown}): type unknown, not paired"
+    note = f"{path}: {len(unlisted)} tracks are not in {tracks_path.name} ({shown}): type unknown, not paired"
     warnings.warn(note, TrackWarning, stacklevel=3)
     return replace(tracks, warnings=(note, *tracks.warnings))
 

@@ -292,18 +292,21 @@ def _text(source: _Where, name: str, values: np.ndarray) -> np.ndarray:
     return np.char.strip(values.astype(str))
 
 
-def _absent(values: np.ndarray) -> np.ndarray:
-    """Which cells hold no value: NaN in a float column; None, NaN or a missing-value marker (pandas' NA,
-    whose truth is undefined) in an object column."""
+def _refuse_absent(source: _Where, name: str, values: np.ndarray) -> None:
+    """``TrackFileError`` naming the first cell of column ``name`` that holds no value: NaN in a float column;
+    None, NaN or a missing-value marker (pandas' NA, whose truth is undefined) in an object column."""
     if values.dtype.kind == "f":
-        return np.isnan(values)
-    if values.dtype.kind != "O":
-        return np.zeros(len(values), dtype=bool)
+        absent = np.isnan(values)
+    elif values.dtype.kind == "O":
 
-    def missing(v: object) -> bool:
-        return v is None or type(v).__name__ in ("NAType", "NaTType") or (isinstance(v, float) and v != v)
+        def missing(v: object) -> bool:
+            return v is None or type(v).__name__ in ("NAType", "NaTType") or (isinstance(v, float) and v != v)
 
-    return np.fromiter((missing(v) for v in values), dtype=bool, count=len(values))
+        absent = np.fromiter((missing(v) for v in values), dtype=bool, count=len(values))
+    else:
+        return
+    if absent.any():
+        raise TrackFileError(f"{source}: {source.row(int(np.argmax(absent)))}, column {name}: empty")
 
 
 def _typed_ids(raw: np.ndarray, text: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -373,9 +376,7 @@ def tracks_from_columns(
     if row_numbers is not None and np.shape(row_numbers) != (n,):
         raise TrackFileError(f"{source}: {np.size(row_numbers)} row numbers for {n} rows")
     where = _Where(source, None if row_numbers is None else np.asarray(row_numbers, dtype=np.int64))
-    absent = _absent(raw_ids)
-    if absent.any():  # NaN, None, pandas' NA: as text "nan" they would make a track of their own
-        raise TrackFileError(f"{where}: {where.row(int(np.argmax(absent)))}, column track_id: empty")
+    _refuse_absent(where, "track_id", raw_ids)  # as text "nan" they would make a track of their own
     if raw_ids.dtype.kind == "f" and np.isfinite(raw_ids).all() and (raw_ids == np.round(raw_ids)).all():
         id_text = raw_ids.astype(np.int64).astype(str)
     else:
@@ -396,9 +397,7 @@ def tracks_from_columns(
             raise TrackFileError(f"{where}: {where.row(i)}, column {name}: {floats[name][i]} is not finite")
     if "agent_type" in present:
         raw_types = get("agent_type")
-        absent = _absent(raw_types)
-        if absent.any():  # as text "None" or "nan": an agent type nobody pairs, with no word why
-            raise TrackFileError(f"{where}: {where.row(int(np.argmax(absent)))}, column agent_type: empty")
+        _refuse_absent(where, "agent_type", raw_types)  # as text "None": a type nobody pairs, with no word why
         agent_type = _text(where, "agent_type", raw_types)
     else:  # the pedestrian files carry no psi/length/width; ids like "P1" mark them
         agent_type = np.where(np.char.startswith(track_id, "P"), "pedestrian/bicycle", "car")
