@@ -24,9 +24,14 @@ from idenet_infer.results import TagResults
 
 from .onnx_export import IR_VERSION
 
+#: What the int8 twin's model version adds to the fp32 model's.
+INT8_SUFFIX = "-int8"
+
 
 def quantize_int8(model: onnx.ModelProto) -> onnx.ModelProto:
-    """Dynamic int8 quantisation of the weights (activations quantised at run time), metadata kept."""
+    """Dynamic int8 quantisation of the weights (activations quantised at run time), metadata kept but for
+    the quantisation and the model version, which gains ``-int8``: results (events JSON, folder runs,
+    picture titles) name the model that tagged them, and the int8 twin's decisions differ from fp32's."""
     with tempfile.TemporaryDirectory() as tmp:
         src, dst = Path(tmp) / "fp32.onnx", Path(tmp) / "int8.onnx"
         onnx.save(model, src)
@@ -42,8 +47,12 @@ def quantize_int8(model: onnx.ModelProto) -> onnx.ModelProto:
         quantized = onnx.load(dst)
     quantized.ir_version = IR_VERSION
     del quantized.metadata_props[:]
+    changed = {PREFIX + "quantization": "dynamic-int8"}
     for prop in model.metadata_props:
-        value = json.dumps("dynamic-int8") if prop.key == PREFIX + "quantization" else prop.value
+        if prop.key == PREFIX + "model_version":
+            changed[prop.key] = json.loads(prop.value) + INT8_SUFFIX
+    for prop in model.metadata_props:
+        value = json.dumps(changed[prop.key]) if prop.key in changed else prop.value
         quantized.metadata_props.add(key=prop.key, value=value)
     quantized.producer_name, quantized.doc_string = model.producer_name, model.doc_string
     onnx.checker.check_model(quantized)

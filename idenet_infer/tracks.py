@@ -637,12 +637,19 @@ def _plausibility(tracks: Tracks, found: list[str], order: np.ndarray, source: _
 
 
 def as_tracks(tracks: Tracks | Mapping[str, object] | str | os.PathLike) -> Tracks:
-    """Accept what users naturally have: a :class:`Tracks`, a path, or a table (dict, DataFrame, Arrow)."""
+    """Accept what users naturally have: a :class:`Tracks`, a path, or a table (dict, DataFrame, Arrow).
+
+    A table's messages name its rows by position from 0 (``df.iloc[i]``), not as a CSV file's lines: the
+    table in memory is what the user holds."""
     if isinstance(tracks, Tracks):
         return tracks
     if isinstance(tracks, str | os.PathLike):
         return load_tracks(tracks)
-    return tracks_from_columns(tracks)
+    try:
+        positions = np.arange(len(tracks["track_id"]))
+    except (KeyError, TypeError, ValueError, IndexError):  # no such column: tracks_from_columns says so
+        positions = None
+    return tracks_from_columns(tracks, row_numbers=positions)
 
 
 __all__ = [

@@ -17,7 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from idenet_viz.style import new_figure, require_matplotlib, save_figure, type_colour, type_initial, type_label
+from idenet_viz.style import (
+    new_figure,
+    require_matplotlib,
+    save_figure,
+    type_colour,
+    type_colours,
+    type_initial,
+    type_label,
+)
 
 #: Points drawn in the scatter; more only slows rendering and hides the densities under ink.
 MAX_SCATTER = 20_000
@@ -137,13 +145,15 @@ def _type_legend(fig, type_names: Sequence[str], types: np.ndarray) -> None:
     axes so that it never hides points."""
     from matplotlib.lines import Line2D
 
+    palette = type_colours(type_names)
+
     handles = [
         Line2D(
             [],
             [],
             ls="",
             marker="o",
-            color=type_colour(type_names[c]),
+            color=palette[type_names[c]],
             label=f"{type_label(type_names[c])} ({int((types == c).sum()):,})",
         )
         for c in canonical_order(type_names)
@@ -158,6 +168,7 @@ def plot_distance_speed(
     """Scatter of in-window steps in (relative distance, relative speed) coloured by type, and beside it
     each type's Gaussian KDE as the regions holding 25/50/75 % of its steps."""
     require_matplotlib()
+    palette = type_colours(type_names)
     from scipy.stats import gaussian_kde
 
     if len(steps.type_index) == 0:
@@ -171,7 +182,7 @@ def plot_distance_speed(
     show = _subsample(len(steps.type_index), MAX_SCATTER, rng)
     counts = np.bincount(steps.type_index, minlength=len(type_names))
     show = show[np.argsort(-counts[steps.type_index[show]], kind="stable")]  # rare types drawn on top
-    colours = np.array([type_colour(type_names[c]) for c in steps.type_index[show]])
+    colours = np.array([palette[type_names[c]] for c in steps.type_index[show]])
     ax_pts.scatter(xy[0, show], xy[1, show], c=colours, s=3, alpha=0.35, linewidths=0, rasterized=True)
     gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 120), np.linspace(lo[1], hi[1], 120))
     present = [c for c in canonical_order(type_names) if (steps.type_index == c).sum() >= 3]
@@ -184,7 +195,7 @@ def plot_distance_speed(
             continue
         density = kde(np.stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
         levels = np.unique(np.quantile(kde(pts), [0.25, 0.5, 0.75]))
-        colour = type_colour(type_names[c])
+        colour = palette[type_names[c]]
         if len(levels) >= 2:
             ax_kde.contourf(gx, gy, density, levels=[*levels, np.inf], colors=[colour], alpha=0.18)
             ax_kde.contour(gx, gy, density, levels=levels, colors=[colour], linewidths=1.2)
@@ -213,6 +224,7 @@ def plot_tsne(
 ) -> Path:
     """t-SNE of the per-step features before the what head, coloured by the predicted type."""
     require_matplotlib()
+    palette = type_colours(type_names)
     from sklearn.manifold import TSNE
     from threadpoolctl import threadpool_limits
 
@@ -230,7 +242,7 @@ def plot_tsne(
     ax = fig.subplots()
     for c in canonical_order(type_names):
         sel = types == c
-        ax.scatter(embedded[sel, 0], embedded[sel, 1], s=5, alpha=0.6, linewidths=0, color=type_colour(type_names[c]))
+        ax.scatter(embedded[sel, 0], embedded[sel, 1], s=5, alpha=0.6, linewidths=0, color=palette[type_names[c]])
     _type_legend(fig, type_names, types)
     ax.set_xticks([])
     ax.set_yticks([])
@@ -249,6 +261,7 @@ def plot_type_distribution(
     """Left: each type's share of in-window steps on train and test. Right: the share of pairs showing
     each type pattern (N-Y-C, Y-C, ...), train and test side by side."""
     require_matplotlib()
+    palette = type_colours(type_names)
     from matplotlib.patches import Patch
 
     C = len(type_names)
@@ -260,7 +273,7 @@ def plot_type_distribution(
     for k, (split, steps, hatch) in enumerate((("train", train, ""), ("test", test, "//"))):
         shares = steps.shares(C)[order]
         x = np.arange(C) + (k - 0.5) * width
-        colours = [type_colour(type_names[c]) for c in order]
+        colours = [palette[type_names[c]] for c in order]
         bars = ax_types.bar(x, shares, width, color=colours, hatch=hatch, edgecolor="white")
         ax_types.bar_label(bars, fmt="%.2f", fontsize=8, padding=2)
         label = f"{split} ({len(steps.type_index):,} steps)"
@@ -330,6 +343,7 @@ def plot_type_motion(reports: dict, type_names: Sequence[str], path: str | os.Pa
     box per split (``reports``: split name -> ``TypeReport``), and the shares of yield-like steps and of
     steps whose slower car decelerates."""
     require_matplotlib()
+    palette = type_colours(type_names)
     order = canonical_order(type_names)
     splits = list(reports)
     fig = new_figure(14, 7.2)
@@ -350,7 +364,7 @@ def plot_type_motion(reports: dict, type_names: Sequence[str], path: str | os.Pa
                 patch_artist=True, medianprops={"color": "black"},
             )  # fmt: skip
             for patch, i in zip(box["boxes"], keep, strict=True):
-                patch.set_facecolor(type_colour(type_names[order[i]]))
+                patch.set_facecolor(palette[type_names[order[i]]])
                 patch.set_alpha(0.85 if k == 0 else 0.45)
                 patch.set_hatch("" if k == 0 else "//")
         ax.set_xticks(np.arange(len(order)), [type_label(type_names[c]) for c in order], fontsize=8)
@@ -370,7 +384,7 @@ def plot_type_motion(reports: dict, type_names: Sequence[str], path: str | os.Pa
             slot = j * len(splits) + k
             x = np.arange(len(order)) + (slot - (len(splits) * len(MOTION_SHARES) - 1) / 2) * bar_w
             bars = ax.bar(
-                x, shares, bar_w * 0.95, color=[type_colour(type_names[c]) for c in order],
+                x, shares, bar_w * 0.95, color=[palette[type_names[c]] for c in order],
                 alpha=0.85 if k == 0 else 0.45, hatch=("" if k == 0 else "//") + ("" if j == 0 else ".."),
                 edgecolor="white",
             )  # fmt: skip
@@ -395,6 +409,7 @@ def plot_type_order(reports: dict, type_names: Sequence[str], path: str | os.Pat
     shares of all changes (forward in the paper's order N -> Y -> C above the diagonal). Right: the share
     of interacting pairs in which each type appears, per split, beside the paper's."""
     require_matplotlib()
+    palette = type_colours(type_names)
     order = canonical_order(type_names)
     splits = list(reports)
     fig = new_figure(4.2 * len(splits) + 5, 4.6)
@@ -425,7 +440,7 @@ def plot_type_order(reports: dict, type_names: Sequence[str], path: str | os.Pat
                                                         for n in type_names], strict=True)}  # fmt: skip
             values = [appear[type_names[c]] for c in order]
         x = np.arange(len(order)) + (k - len(splits) / 2) * width
-        colours = [type_colour(type_names[c]) for c in order] if split != "paper" else SPLIT_COLOUR
+        colours = [palette[type_names[c]] for c in order] if split != "paper" else SPLIT_COLOUR
         bars = ax.bar(x, values, width * 0.95, color=colours, alpha=0.85 if k == 0 else 0.5,
                       hatch=["", "//", ".."][min(k, 2)], edgecolor="white", label=split)  # fmt: skip
         ax.bar_label(bars, fmt="%.2f", fontsize=7, padding=1)
@@ -497,6 +512,7 @@ def plot_training_curves(
     from matplotlib.ticker import MaxNLocator
 
     panels = _curves(records, type_names)
+    palette = type_colours(type_names)
     if not panels:
         raise ValueError("the metrics log has no numeric train or val entries")
     ncols = 4
@@ -505,7 +521,10 @@ def plot_training_curves(
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
     for ax, (name, series) in zip(axes, panels.items(), strict=False):
         for label, (xs, ys) in series.items():
-            colour = type_colour(label) if name == "val type shares" else ("#1f4e79" if label == "train" else "#c55a11")
+            if name == "val type shares":
+                colour = palette.get(label, type_colour(label))
+            else:
+                colour = "#1f4e79" if label == "train" else "#c55a11"
             ax.plot(xs, ys, marker="o", ms=2.5, lw=1.3, color=colour, label=type_label(label))
         if name == "val type shares":
             ax.legend(fontsize=7, loc="best")

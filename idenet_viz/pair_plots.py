@@ -1,8 +1,8 @@
 """Per-pair pictures and animations of IDE-Net's tags, in the style of the paper's example figures.
 
 A picture shows the map, both trajectories, the two vehicles as oriented rectangles at 8 uniformly
-sampled frames and the line between them coloured by the interaction type at that frame; beneath it a
-timeline of ``p_when``, the stacked type probabilities and the predicted (and rule) window. The
+sampled frames around the predicted window and the line between them coloured by the interaction type at
+that frame; beneath it a timeline of ``p_when``, the stacked type probabilities and the predicted (and rule) window. The
 animation shows the same scene frame by frame with the same colours, which is what the paper's user
 study showed people. Everything is drawn on pyplot-free figures, so it runs headless.
 """
@@ -33,7 +33,7 @@ from idenet_viz.style import (
     new_figure,
     require_matplotlib,
     save_figure,
-    type_colour,
+    type_colours,
     type_label,
 )
 
@@ -85,14 +85,23 @@ class PairScene:
         return local @ rot.T + [self.x[vehicle, step], self.y[vehicle, step]]
 
 
-def snapshot_steps(n_frames: int, k: int = N_SNAPSHOTS) -> np.ndarray:
-    """``k`` uniformly spaced steps over the pair, first and last included (fewer for short pairs)."""
-    return np.unique(np.linspace(0, n_frames - 1, k).round().astype(np.int64))
+def snapshot_steps(result: PairResult, k: int = N_SNAPSHOTS) -> np.ndarray:
+    """``k`` uniformly spaced steps, first and last included (fewer for short pairs), over the predicted
+    window widened by its own length on each side, or over the whole pair where it has no window or the
+    widened window covers it. A long pair (a parked car and one circling it) would otherwise show the
+    vehicles where nothing happens, and its window between two snapshots."""
+    inside = np.flatnonzero([t is not None for t in result.types])
+    first, last = 0, len(result.frames) - 1
+    if len(inside):
+        length = int(inside[-1] - inside[0]) + 1
+        first, last = max(first, int(inside[0]) - length), min(last, int(inside[-1]) + length)
+    return np.unique(np.linspace(first, last, k).round().astype(np.int64))
 
 
 def step_colours(result: PairResult) -> list[str]:
     """Per frame: the colour of its type, grey outside the window."""
-    return [NONE_COLOUR if t is None else type_colour(t) for t in result.types]
+    palette = type_colours(result.type_names)
+    return [NONE_COLOUR if t is None else palette[t] for t in result.types]
 
 
 def recording_name(source: str) -> str:
@@ -122,7 +131,8 @@ def _draw_map_axes(ax, scene: PairScene, result: PairResult, map_path: Path | No
         ax.plot(scene.x[v], scene.y[v], color=VEHICLE_COLOURS[v], lw=1.2, alpha=0.8, zorder=3)
         ax.plot(scene.x[v, 0], scene.y[v, 0], "o", color=VEHICLE_COLOURS[v], ms=4, zorder=3)
         handles.append(Patch(facecolor=VEHICLE_COLOURS[v], alpha=0.6, label=f"track {tid}"))
-    handles.extend(Line2D([], [], color=type_colour(t), lw=2.5, label=type_label(t)) for t in result.type_names)
+    palette = type_colours(result.type_names)
+    handles.extend(Line2D([], [], color=palette[t], lw=2.5, label=type_label(t)) for t in result.type_names)
     handles.append(Line2D([], [], color=NONE_COLOUR, lw=1.0, ls="--", label="no interaction"))
     # The view is the trajectories plus a margin, widened to the axes' shape at equal scale; the map's
     # collections do not take part (they would zoom out to the whole scenario).
@@ -177,7 +187,7 @@ def _draw_timeline(axes, result: PairResult, rule: tuple[int, int] | None, has_r
     ax_when.plot(frames[marks], np.full(len(marks), 1.0), "v", color="#444444", ms=4, clip_on=False)
     probs = np.nan_to_num(np.asarray(result.p_types, dtype=float))
     inside = np.array([t is not None for t in result.types])
-    colours = [type_colour(t) for t in result.type_names]
+    colours = list(type_colours(result.type_names).values())
     ax_types.stackplot(frames, probs.T, colors=colours, alpha=0.3, lw=0)
     ax_types.stackplot(frames, np.where(inside, probs.T, np.nan), colors=colours, lw=0)
     ax_types.set_ylim(0, 1)
@@ -232,7 +242,7 @@ def _pair_figure(
     key = (result.track_id_1, result.track_id_2)
     has_rule = rule_windows is not None and key in rule_windows
     rule = rule_windows.get(key) if has_rule else None
-    marks = snapshot_steps(len(result.frames))
+    marks = snapshot_steps(result)
     _draw_timeline(timeline, result, rule, has_rule, marks)
     _title(fig, result, recording_name(tracks.source), model_name)
     return fig, scene, ax_map, timeline
@@ -252,7 +262,7 @@ def plot_pair(
     fig, scene, ax_map, _ = _pair_figure(
         tracks, result, None if map_path is None else Path(map_path), rule_windows, model_name, dpi
     )
-    _draw_snapshots(ax_map, scene, step_colours(result), snapshot_steps(len(result.frames)))
+    _draw_snapshots(ax_map, scene, step_colours(result), snapshot_steps(result))
     return save_figure(fig, path)
 
 

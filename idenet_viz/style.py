@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import re
 import zlib
+from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
 
@@ -40,6 +41,24 @@ def type_colour(name: str) -> str:
     numbered = re.search(r"(\d+)$", key)  # "type_0", "type_1", ...: distinct colours by number
     slot = int(numbered.group(1)) if numbered else zlib.crc32(key.encode())
     return EXTRA_TYPE_COLOURS[slot % len(EXTRA_TYPE_COLOURS)]
+
+
+def type_colours(names: Sequence[str]) -> dict[str, str]:
+    """Each of a model's type names to its colour, distinct within the model: the paper's names keep the
+    paper's colours; any other name takes its own :func:`type_colour` slot, or the next free one where a
+    name before it holds that slot (two hashed names may share a slot, and one picture must not show two
+    types in one colour). Only a model with more than six names outside the paper's repeats a colour."""
+    colours: dict[str, str] = {}
+    taken: set[str] = set()
+    for name in names:
+        colour = type_colour(name)
+        if colour in EXTRA_TYPE_COLOURS:
+            start = EXTRA_TYPE_COLOURS.index(colour)
+            free = [EXTRA_TYPE_COLOURS[(start + k) % len(EXTRA_TYPE_COLOURS)] for k in range(len(EXTRA_TYPE_COLOURS))]
+            colour = next((c for c in free if c not in taken), colour)
+        colours[name] = colour
+        taken.add(colour)
+    return colours
 
 
 def type_label(name: str) -> str:

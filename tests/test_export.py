@@ -188,6 +188,8 @@ def test_int8_export_is_quantised_loads_in_the_sdk_and_reports_agreement(tmp_pat
     assert {"DynamicQuantizeLinear", "MatMulInteger"} & ops or "DynamicQuantizeLSTM" in ops
     tagger = Tagger(report.int8_out)
     assert tagger.info.quantization == "dynamic-int8" and tagger.type_names == tuple(TYPES)
+    fp32 = Tagger(tmp_path / "m.onnx").info.model_version
+    assert tagger.info.model_version == fp32 + "-int8"  # results say which of the two tagged them
     agree = report.int8_agreement
     assert agree is not None and agree.pairs > 0
     assert 0.0 <= agree.whether <= 1.0

@@ -267,6 +267,20 @@ def test_a_plain_column_mapping_and_a_dataframe_give_the_same_results(tagger: Ta
     assert a.p_interacting == pytest.approx(c.p_interacting, abs=1e-6) and a.window == c.window
 
 
+def test_a_bad_value_in_a_table_in_memory_is_named_by_its_position_not_a_csv_line(tagger: Tagger, tmp_path) -> None:
+    columns = {k: np.asarray(v) for k, v in scenes.crossing(1.0).items()}
+    columns["x"] = columns["x"].astype(float)
+    columns["x"][7] = np.nan
+    with pytest.raises(IdenetError, match=r"<tracks>: row 7, column x: nan is not finite"):
+        tagger.tag(columns)  # df.iloc[7]
+    pd = pytest.importorskip("pandas")
+    with pytest.raises(IdenetError, match=r"<tracks>: row 7, column x"):
+        tagger.tag(pd.DataFrame(columns))
+    pd.DataFrame(columns).to_csv(tmp_path / "t.csv", index=False)
+    with pytest.raises(IdenetError, match=r"t.csv: row 9, column x"):  # the file's line: header, then 1-based
+        tagger.tag(tmp_path / "t.csv")
+
+
 def test_min_overlap_drops_short_pairs(tagger: Tagger) -> None:
     columns = scenes.following(gap_s=2.0)  # the two cars share 13 s
     assert len(tagger.tag(columns, min_overlap_s=12.0)) == 1

@@ -15,7 +15,7 @@ pytest.importorskip("matplotlib")
 from idenet_infer.results import PairResult, TagResults, Window, pattern_of
 from idenet_infer.tracks import tracks_from_columns
 from idenet_viz import pair_plots, plot_pair_results
-from idenet_viz.style import NONE_COLOUR, type_colour
+from idenet_viz.style import KNOWN_TYPE_COLOURS, NONE_COLOUR, type_colour, type_colours
 from tests import scenes
 
 TYPES = ("noticing", "yielding", "caution")
@@ -72,6 +72,39 @@ def test_type_colours_are_by_name_and_stable():
     assert type_colour("none") == NONE_COLOUR
     assert type_colour("type_7") == type_colour("type_7")
     assert len({type_colour(f"type_{c}") for c in range(3)}) == 3
+
+
+def test_a_models_type_colours_are_distinct_where_names_share_a_hashed_slot():
+    assert type_colour("waiting") == type_colour("passing") == type_colour("crossing")  # one crc32 slot
+    palette = type_colours(("waiting", "passing", "crossing"))
+    assert len(set(palette.values())) == 3
+    assert palette["waiting"] == type_colour("waiting")  # the first keeps its own slot
+    paper = type_colours(("Yielding", "noticing", "caution"))
+    assert paper == {"Yielding": KNOWN_TYPE_COLOURS["yielding"], "noticing": KNOWN_TYPE_COLOURS["noticing"],
+                     "caution": KNOWN_TYPE_COLOURS["caution"]}  # fmt: skip
+
+
+def test_a_long_pairs_snapshots_show_its_window_and_a_short_pairs_the_whole_pair():
+    tracks = tracks_from_columns(scenes.crossing(), source="x.csv")
+    short = fake_result(tracks, window=(0.3, 0.8))
+    assert pair_plots.snapshot_steps(short).tolist() == np.linspace(0, len(short.frames) - 1, 8).round().tolist()
+    T = 3000  # a parked car and one circling it: a 30-step window at steps 2000-2029
+    types = tuple("yielding" if 2000 <= t < 2030 else None for t in range(T))
+    long = replace_types(short, T, types)
+    steps = pair_plots.snapshot_steps(long)
+    assert steps.tolist() == np.linspace(1970, 2059, 8).round().tolist()  # the window, 30 steps each side
+    assert ((steps >= 2000) & (steps < 2030)).sum() >= 2
+    none = replace_types(short, T, (None,) * T)
+    assert pair_plots.snapshot_steps(none).tolist() == np.linspace(0, T - 1, 8).round().tolist()
+
+
+def replace_types(result: PairResult, n_frames: int, types: tuple) -> PairResult:
+    """``result`` stretched to ``n_frames`` frames with the given per-frame types."""
+    from dataclasses import replace
+
+    frames = np.arange(n_frames)
+    return replace(result, frames=frames, timestamps_ms=frames * 100, types=types,
+                   p_when=np.zeros(n_frames, np.float32), p_types=np.zeros((n_frames, 3), np.float32))  # fmt: skip
 
 
 @pytest.mark.parametrize("scene", [scenes.stop_and_pass, scenes.crossing])
