@@ -148,6 +148,22 @@ def test_false_waits_reads_the_recording_uncompressed_or_gzipped(tmp_path, suffi
     rule = LabelConfig()
     read = readings(pair, longest_standstills(pair, rule.stop_positive_s, rule.stop_speed_mps), tmp_path, rule)
     assert read["spot_rate"][0] == 1.0  # the four followers stop at its spot
+    assert read["stops_ahead"][0] == 0.0  # ... first in their queues, none farther ahead
+
+
+def test_the_others_stop_ahead_share_counts_first_stops_in_the_lane_ahead_against_those_at_the_spot():
+    from tools.false_waits import stops_ahead_share
+
+    north = np.pi / 2  # a car standing at the origin heading north (+y)
+    stops = {
+        "x": np.array([0.5, -0.5, 0.0, 0.0, 0.0, 8.0, 0.0]),
+        "y": np.array([10.0, 20.0, 25.0, 1.0, 15.0, 10.0, 40.0]),
+        "psi": np.array([north, north, north, north, -north, north, north]),
+        "id": np.array(["3", "4", "5", "6", "7", "8", "9"]),
+    }  # 3 ahead in the lane, 1 at the spot; against the heading, another lane, beyond 26 m: not counted
+    assert stops_ahead_share(stops, 0.0, 0.0, 0.0, 1.0, own="1") == pytest.approx(0.75)
+    assert np.isnan(stops_ahead_share(stops, 0.0, 0.0, 0.0, 1.0, own="3"))  # its own stop left out: 3 too few
+    assert np.isnan(stops_ahead_share(stops, 0.0, 0.0, 1.0, 0.0, own="1"))  # heading east: none in its lane
 
 
 @pytest.fixture

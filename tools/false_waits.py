@@ -22,7 +22,12 @@ the model calls and negatives it leaves alone. For each group, three readings of
 - **where the other crosses ahead** (map-free, from the pair alone, what the network's path inputs see):
   how far along the standing car's heading the other car passes closest to that line during the
   standstill (within ``CROSS_M`` of it); a car standing short of the line would see the traffic it waits
-  for pass farther ahead.
+  for pass farther ahead;
+- **others stop ahead** (map-free, from the whole recording: a stop line learnt from where the traffic
+  stops): of the other vehicles' first-in-queue stops (a standstill of at least ``AGAIN_S`` with no vehicle
+  standing in the ``QUEUE_M`` box ahead) in its lane (within ``SPOT_M`` of its heading line, heading within
+  ``SPOT_DEG``), the share lying ``AHEAD_M`` ahead of it rather than within ``AT_SPOT_M`` of its spot; near 1
+  where the traffic stops at a line farther on, as for a car waiting short of it.
 
 Then the best F1 a veto of the model's calls by the spot's stop rate reaches (cuts 0.05-0.5). If the
 map-free readings separated the groups, a recording-level input could buy precision; the table says
@@ -71,6 +76,10 @@ QUEUE_M = 10.0
 AGAIN_S = 1.0
 #: The other car crosses the standing car's heading line when it passes within this many metres of it.
 CROSS_M = 3.0
+#: Another vehicle's first-in-queue stop is at the car's spot within this many metres along its heading ...
+AT_SPOT_M = 4.0
+#: ... and ahead of it from ``AT_SPOT_M`` to here (the stop rule's reach plus its front zone, 26 m).
+AHEAD_M = LabelConfig().stop_reach_m + LabelConfig().front_zone_depth_m
 
 
 def longest_standstills(samples: Samples, longer_s: float, stop_mps: float) -> np.ndarray:
@@ -120,7 +129,8 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
     from idenet_train.maps import distance_to_stop_line, load_map
 
     n = len(samples)
-    out = {key: np.full(n, np.nan) for key in ("line_m", "spot_rate", "queued", "again_m", "cross_m")}
+    keys = ("line_m", "spot_rate", "queued", "again_m", "cross_m", "stops_ahead")
+    out = {key: np.full(n, np.nan) for key in keys}
     cos_spot = np.cos(np.radians(SPOT_DEG))
     zones_of: dict[str, tuple] = {}  # each scenario's map is read once
     for scenario, recording in sorted(set(zip(samples.scenario, samples.recording, strict=True))):
@@ -136,6 +146,7 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
         order = np.argsort(tracks.frame_id, kind="stable")
         frames, first = np.unique(tracks.frame_id[order], return_index=True)
         bounds = np.r_[first, len(order)]
+        stops = first_in_queue_stops(tracks, rule)
         for i in np.flatnonzero((samples.scenario == scenario) & (samples.recording == recording)):
             agent, a, b = standstills[i]
             if agent < 0:
@@ -146,6 +157,7 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
             out["line_m"][i] = ahead[0]
             out["cross_m"][i] = crossing_ahead_m(f[a:b, 1 - agent, :2] - (x, y), c, s)
             pair_ids = samples.track_ids[i]
+            out["stops_ahead"][i] = stops_ahead_share(stops, x, y, c, s, pair_ids[agent])
             near = vehicle & (np.abs(tracks.x - x) < SPOT_M) & (np.abs(tracks.y - y) < SPOT_M)
             near &= np.hypot(tracks.x - x, tracks.y - y) < SPOT_M
             near &= np.cos(tracks.psi_rad - np.arctan2(s, c)) > cos_spot
@@ -174,6 +186,51 @@ def readings(samples: Samples, standstills: np.ndarray, root: Path, rule: LabelC
                 int(np.searchsorted(tracks.frame_id[own], samples.first_frame[i] + b)),
             )
     return out
+
+
+def first_in_queue_stops(tracks, rule: LabelConfig) -> dict[str, np.ndarray]:
+    """Every vehicle's standstills of at least :data:`AGAIN_S` that no standing vehicle queues it behind
+    (none in the :data:`QUEUE_M` x 3 m box ahead at its first step): their first step's position and
+    heading, and the track's id."""
+    track = tracks.track_of_row
+    vehicle = tracks.is_vehicle[track]
+    standing = vehicle & (np.hypot(tracks.vx, tracks.vy) < rule.stop_speed_mps)
+    order = np.lexsort((tracks.frame_id, track))
+    t, fr, st = track[order], tracks.frame_id[order], standing[order]
+    run_start = np.r_[True, (t[1:] != t[:-1]) | (st[1:] != st[:-1]) | (np.diff(fr) != 1)]
+    starts = np.flatnonzero(run_start)
+    lengths = np.diff(np.r_[starts, len(order)])
+    rows = order[starts[st[starts] & (lengths * STEP_S >= AGAIN_S)]]
+    stood = np.flatnonzero(standing)
+    stood = stood[np.argsort(tracks.frame_id[stood], kind="stable")]
+    stood_frames = tracks.frame_id[stood]
+    front = np.ones(len(rows), bool)
+    for k, row in enumerate(rows):
+        a, b = (
+            np.searchsorted(stood_frames, tracks.frame_id[row], side="left"),
+            np.searchsorted(stood_frames, tracks.frame_id[row], side="right"),
+        )
+        others = stood[a:b][track[stood[a:b]] != track[row]]
+        c, s = np.cos(tracks.psi_rad[row]), np.sin(tracks.psi_rad[row])
+        dx, dy = tracks.x[others] - tracks.x[row], tracks.y[others] - tracks.y[row]
+        lon, lat = dx * c + dy * s, dy * c - dx * s
+        front[k] = not ((lon > 0) & (lon < QUEUE_M) & (np.abs(lat) < 1.5)).any()
+    rows = rows[front]
+    ids = np.array(tracks.ids, dtype=str)[track[rows]]
+    return {"x": tracks.x[rows], "y": tracks.y[rows], "psi": tracks.psi_rad[rows], "id": ids}
+
+
+def stops_ahead_share(stops: dict[str, np.ndarray], x: float, y: float, cos: float, sin: float, own: str) -> float:
+    """Of the other vehicles' first-in-queue ``stops`` in the lane of a car standing at ``(x, y)`` heading
+    ``(cos, sin)``, the share :data:`AT_SPOT_M` to :data:`AHEAD_M` ahead of it rather than at its spot (NaN
+    where fewer than :data:`MIN_PASSING` are either)."""
+    dx, dy = stops["x"] - x, stops["y"] - y
+    lon, lat = dx * cos + dy * sin, dy * cos - dx * sin
+    lane = (np.abs(lat) < SPOT_M) & (np.cos(stops["psi"] - np.arctan2(sin, cos)) > np.cos(np.radians(SPOT_DEG)))
+    lane &= stops["id"] != own
+    ahead = int((lane & (lon > AT_SPOT_M) & (lon <= AHEAD_M)).sum())
+    here = int((lane & (np.abs(lon) <= AT_SPOT_M)).sum())
+    return ahead / (ahead + here) if ahead + here >= MIN_PASSING else np.nan
 
 
 def crossing_ahead_m(rel: np.ndarray, cos: float, sin: float) -> float:
@@ -207,7 +264,8 @@ def next_standstill_m(x: np.ndarray, y: np.ndarray, standing: np.ndarray, after:
 
 def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule: LabelConfig) -> list[list[str]]:
     """One table row per group: pairs, the map's line bands, the spot's stop rate quartiles, queued share,
-    share standing again ahead, where the other crosses ahead (quartiles, share of the group crossing)."""
+    share standing again ahead, where the other crosses ahead (quartiles, share of the group crossing),
+    share whose lane's first-in-queue stops lie mostly ahead (over half, of pairs with a share)."""
     rows = []
     zone_end = rule.stop_reach_m + rule.front_zone_depth_m
     for name, member in groups.items():
@@ -224,7 +282,10 @@ def group_rows(groups: dict[str, np.ndarray], read: dict[str, np.ndarray], rule:
         crossing = " / ".join(f"{q:.1f}" for q in np.percentile(cross, [25, 50, 75])) if len(cross) else "n/a"
         crossing += f" ({len(cross) / max(1, int(member.sum())):.2f})"
         queue = "n/a" if empty else f"{(queued > 0.5).mean():.2f}"
-        rows.append([name, str(int(member.sum())), *share, quartiles, queue, again, crossing])
+        ahead = read["stops_ahead"][member]
+        ahead = ahead[~np.isnan(ahead)]
+        mostly = f"{(ahead > 0.5).mean():.2f} ({len(ahead) / max(1, int(member.sum())):.2f})" if len(ahead) else "n/a"
+        rows.append([name, str(int(member.sum())), *share, quartiles, queue, again, crossing, mostly])
     return rows
 
 
@@ -250,7 +311,8 @@ def main(argv: list[str] | None = None) -> int:
             recording_file(root, scenario, recording)  # every recording found before the minutes of reading
         torch.set_num_threads(1)
         with torch.no_grad():
-            decided = network(model, samples)[0].decided
+            decisions, predictions = network(model, samples)
+        decided, p_whether = decisions.decided, predictions.p_whether
         rule = LabelConfig()
         standstills = longest_standstills(samples, rule.stop_positive_s, rule.stop_speed_mps)
         read = readings(samples, standstills, root, rule)
@@ -283,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
                 "queued",
                 "stands again ahead",
                 "other crosses ahead, m (quartiles; share crossing)",
+                "others stop ahead (share with a share)",
             ]
         )
     )
@@ -297,11 +360,49 @@ def main(argv: list[str] | None = None) -> int:
     far = {m: decided & ~(read["cross_m"] > m) for m in range(10, 31, 2)}  # NaN (no crossing) is never vetoed
     far_f1 = {m: detection_metrics(samples.whether, d)["f1"] for m, d in far.items()}
     best_m = max(far_f1, key=lambda k: far_f1[k])
+    ahead = {cut: decided & ~(read["stops_ahead"] > cut) for cut in np.arange(0.5, 0.951, 0.05)}  # NaN: no veto
+    ahead_f1 = {cut: detection_metrics(samples.whether, d)["f1"] for cut, d in ahead.items()}
+    best_ahead = max(ahead_f1, key=lambda k: ahead_f1[k])
     print()
     print(f"every-pair F1 {base:.4f}; best veto by the spot's stop rate (cut {cut:.2f}): {scored[cut]:.4f}; ", end="")
     print(f"veto where the car stands again ahead: {again:.4f}; ", end="")
-    print(f"best veto where the other crosses farther ahead (beyond {best_m} m): {far_f1[best_m]:.4f}")
+    print(f"best veto where the other crosses farther ahead (beyond {best_m} m): {far_f1[best_m]:.4f}; ", end="")
+    print(f"best veto where the others stop ahead (share above {best_ahead:.2f}): {ahead_f1[best_ahead]:.4f}")
+    with_share, without = (stacked_calls(samples, p_whether, decided, read["stops_ahead"], s) for s in (True, False))
+    print(
+        f"stacked on p_whether, fitted on the other recordings: with the others-stop-ahead share "
+        f"{detection_metrics(samples.whether, with_share)['f1']:.4f}, p_whether alone "
+        f"{detection_metrics(samples.whether, without)['f1']:.4f}"
+    )
     return 0
+
+
+def stacked_calls(
+    samples: Samples, p_whether: np.ndarray, decided: np.ndarray, share: np.ndarray, use_share: bool
+) -> np.ndarray:
+    """The model's calls with each wait that has an others-stop-ahead share called again by a logistic
+    regression on the logit of ``p_whether`` (and, with ``use_share``, the share and their product) fitted
+    on the other recordings' waits, at the threshold of the best F1 there: what an input telling the
+    network where the recording's traffic stops could buy at most, roughly. Without the share it is the
+    same refit of the waits alone, the control."""
+    from sklearn.linear_model import LogisticRegression
+
+    labelled = np.isin(samples.whether, (POSITIVE, NEGATIVE))
+    use = ~np.isnan(share) & labelled
+    logit = np.log(np.clip(p_whether, 1e-6, 1 - 1e-6)) - np.log(np.clip(1 - p_whether, 1e-6, 1))
+    features = np.stack([logit, np.nan_to_num(share), logit * np.nan_to_num(share)], 1) if use_share else logit[:, None]
+    positive = samples.whether == POSITIVE
+    recording = np.char.add(samples.scenario.astype(str), samples.recording.astype(str))
+    calls = decided.copy()
+    for held in np.unique(recording[use]):
+        fit, held_out = use & (recording != held), use & (recording == held)
+        if len(np.unique(positive[fit])) < 2:
+            continue  # one class left to fit on: the model's calls stand
+        model = LogisticRegression(max_iter=1000).fit(features[fit], positive[fit])
+        q = model.predict_proba(features[fit])[:, 1]
+        cut = max(np.arange(0.2, 0.8, 0.02), key=lambda t: detection_metrics(samples.whether[fit], q > t)["f1"])
+        calls[held_out] = model.predict_proba(features[held_out])[:, 1] > cut
+    return calls
 
 
 if __name__ == "__main__":
