@@ -399,9 +399,12 @@ def _read_model(path: Path) -> bytes:
     return model
 
 
-def _session(model: bytes, path: Path, threads: int) -> ort.InferenceSession:
-    """A CPU session using ``threads`` cores for each call, one call at a time inside it."""
+def _session(model: bytes, path: Path, threads: int, profile_prefix: str | None = None) -> ort.InferenceSession:
+    """A CPU session using ``threads`` cores for each call, one call at a time inside it; with
+    ``profile_prefix``, onnxruntime's profiler on (``tools/profile_graph.py``: the SDK's own session)."""
     opts = ort.SessionOptions()
+    if profile_prefix is not None:
+        opts.enable_profiling, opts.profile_file_prefix = True, profile_prefix
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL

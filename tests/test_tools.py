@@ -71,6 +71,7 @@ TOOLS = [
     "graph_nodes",
     "label_changes",
     "label_diff",
+    "profile_graph",
     "seed_spread",
     "threshold_bounds",
     "transfer",
@@ -118,6 +119,52 @@ def test_graph_nodes_refuses_a_file_that_is_no_graph_in_one_line(tmp_path, capsy
     _one_line_error(capsys, "junk.onnx: not a readable ONNX graph")
     assert main([str(tmp_path / "missing.onnx")]) == 1
     _one_line_error(capsys, "missing.onnx: no such file")
+
+
+# -- profile_graph ----------------------------------------------------------------------------------------------
+
+
+def _shares(out: str, title: str) -> dict[str, float]:
+    """The rows of one of the tool's markdown tables: name -> share (%)."""
+    block = out.split(f"| {title} | share |")[1].split("\n\n")[0]
+    rows = [line.split(" | ") for line in block.splitlines()[2:] if line.startswith("| ")]
+    return {row[0].removeprefix("| "): float(row[1].rstrip("%")) for row in rows}
+
+
+def test_profile_graph_splits_the_shipped_graphs_kernel_time_into_shares_that_add_up(tmp_path, capsys):
+    from tools.profile_graph import LOOP_BODY, main
+
+    path = tmp_path / "crossing.csv"
+    scenes.write_csv(scenes.crossing(1.0), path)
+    assert main([str(path), "--passes", "1", "--top", "1000"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"{path} with ") and "CPU-s per pass" in out
+    for title in ("operator", "module"):  # the loop's body counted once (it is 5-15 % of the time)
+        shares = _shares(out, title)
+        assert sum(shares.values()) == pytest.approx(100.0, abs=0.05 * len(shares))  # each row rounded to 0.1 %
+    operators, modules = _shares(out, "operator"), _shares(out, "module")
+    assert operators["LSTM"] > 0 and 0 < operators["Loop"] < modules[LOOP_BODY]  # the loop keeps its overhead
+    assert modules[LOOP_BODY] > 0 and modules["interaction/blocks.0/temporal"] > 0
+
+
+def test_profile_graph_refuses_a_missing_recording_and_bad_counts_in_one_line(tmp_path, capsys):
+    from tools.profile_graph import main
+
+    assert main([str(tmp_path / "missing.csv")]) == 1
+    _one_line_error(capsys, "missing.csv")
+    assert main([str(tmp_path / "missing.csv"), "--passes", "0"]) == 1
+    _one_line_error(capsys, "--passes and --top must be at least 1")
+
+
+def test_a_nodes_module_is_read_from_its_name():
+    from tools.profile_graph import GRAPH_LEVEL, LOOP_BODY, module_of
+
+    assert module_of("/interaction/blocks.0/spatial/layer/mlp/mlp.0/MatMul", set()) == "interaction/blocks.0/spatial"
+    assert module_of("/interaction/embed/MatMul", set()) == "interaction/embed"
+    assert module_of("/what_head/conv2/Conv", set()) == "what_head"
+    assert module_of("/Concat_8", set()) == module_of("Gelu_token_1", set()) == GRAPH_LEVEL
+    assert module_of("/Gather_29/GatherSliceToSplitFusion", set()) == GRAPH_LEVEL  # fused by onnxruntime
+    assert module_of("/Sub_3", {"/Sub_3"}) == LOOP_BODY
 
 
 # -- false_waits ------------------------------------------------------------------------------------------------
