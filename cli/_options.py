@@ -31,8 +31,14 @@ def check_writable(path: Path, option: str, suffixes: Sequence[str], *, make_fol
     parent = _nearest_existing(path.parent) if make_folder else path.parent
     if not parent.is_dir():
         raise ValueError(f"{option} {path}: {why_not_a_folder(parent)}")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"{option} {path}: folder {parent} is not writable")
+    check_can_write_in(parent, option, path)
+
+
+def check_can_write_in(folder: Path, option: str, path: Path) -> None:
+    """Fail before any work when the command cannot create files in ``folder`` (an output ``path`` goes
+    there, or the folders it makes do): else the error would come after the minutes of work."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: folder {folder} is not writable")
 
 
 def check_not_input(path: Path, option: str, inputs: Sequence[Path]) -> None:
@@ -57,12 +63,13 @@ def check_report(path: Path, option: str) -> None:
 
 def check_folder_output(path: Path, option: str) -> None:
     """Fail before any work when ``path`` cannot be an output folder (the command makes it and its parents):
-    a file there, or a file where one of its parents would go."""
+    a file there, or a file where one of its parents would go, or a folder it cannot write in."""
     if path.exists() and not path.is_dir():
         raise ValueError(f"{option} {path}: is a file, not a folder")
-    parent = _nearest_existing(path.parent)
+    parent = _nearest_existing(path)
     if not parent.is_dir():
         raise ValueError(f"{option} {path}: {why_not_a_folder(parent)}")
+    check_can_write_in(parent, option, path)
 
 
 def why_not_a_folder(path: Path) -> str:

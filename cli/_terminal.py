@@ -7,9 +7,10 @@ never loads it (tests/test_import_graph.py); every line that may quote a file's 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import TYPE_CHECKING, TypeVar
 
 import typer
@@ -91,6 +92,14 @@ def bar(verb: str, unit: str) -> Progress | NoBar:
         transient=True,
         disable=not stderr.is_terminal,
     )
+
+
+@contextlib.contextmanager
+def counting(verb: str, unit: str = "pairs") -> Iterator[Callable[[int, int], None]]:
+    """A :func:`bar` for work that reports ``(done, total)``: yields that callback (a no-op off a terminal)."""
+    with bar(verb, unit) as progress:
+        task = progress.add_task("", total=None)
+        yield lambda done, total: progress.update(task, completed=done, total=total)
 
 
 def summary(results: TagResults) -> None:

@@ -81,8 +81,8 @@ def type_check(
         typer.Option(
             "--max-pairs",
             min=10,
-            help="Test pairs of the robustness and trajectory checks (seeded subsample); names and type shares "
-            "read every pair.",
+            help="Test pairs of the robustness and trajectory checks (seeded subsample); the type shares read "
+            "every train and test pair, the names each split's balanced pairs (at most 6,000, as training).",
         ),
     ] = 3000,
     noise_m: Annotated[

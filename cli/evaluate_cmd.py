@@ -65,6 +65,9 @@ def evaluate(
 ) -> None:
     """Score CHECKPOINT on the recordings of SPLIT (every co-present pair and the paper's balanced subset).
 
+    Without --baselines it also runs the network twice over every training pair for the type shares beside
+    SPLIT's (minutes on a CPU; a progress bar on a terminal).
+
     Examples:
 
     \b
@@ -114,12 +117,16 @@ def evaluate(
         from idenet_train.evaluate import evaluate as run_evaluation
         from idenet_train.evaluate import named_shares, predict, robustness
 
+        from ._terminal import counting
+
         result.update({"type_names": ckpt.type_names, "when_offset": ckpt.config.when_offset})
         preds = {}  # one pass of the network per split, shared by the metrics and the robustness checks
         for name, samples in sets.items():
             typer.echo(f"running the network over the {len(samples):,} {name} pairs ...", err=True)
-            preds[name] = predict(ckpt.model, samples)
-            metrics = run_evaluation(ckpt.model, samples, seed=seed, preds=preds[name])
+            with counting(f"{name}: the network") as progress:
+                preds[name] = predict(ckpt.model, samples, progress=progress)
+            with counting(f"{name}: the network on rotated pairs") as progress:
+                metrics = run_evaluation(ckpt.model, samples, seed=seed, preds=preds[name], progress=progress)
             metrics["type_shares_named"] = named_shares(metrics, ckpt.type_names)
             result[name] = metrics
         result[split].update(robustness(ckpt.model, sets[split], preds[split]))

@@ -64,6 +64,12 @@ def explain(
         ids = parse_pairs(pair, {str(i) for i in tracks.ids}, option="--pair")[0]  # an id may hold a "-"
         map_path = map_file if map_file is not None else map_for(recording)
         zones = load_map(map_path).stop_zones if map_path is not None else ()
+        if map_file is not None:  # one given by hand may be another scenario's, whose stop lines would speak
+            from idenet_viz.map_layer import wrong_map_warning
+
+            warning = wrong_map_warning(map_file, tracks.x, tracks.y)
+            if warning is not None:
+                typer.echo(f"warning: {warning}", err=True)
         explanation = explain_pair(tracks, ids, zones)
         if plot is not None:
             from idenet_viz.explain_plot import plot_explanation

@@ -65,8 +65,11 @@ def label(
         check_folder_output(out, "--out")
         if is_dataset_root(out):
             raise ValueError(f"--out {out}: is a dataset root; give the cache a folder of its own (cache/labels)")
+    notes: list[str] = []  # printed after the bar, which would draw over them
     with user_errors(), labelling_progress(stream_console(stderr=True)) as show:
-        stats = build_cache(out, data, scenario, on_recording=show)
+        stats = build_cache(out, data, scenario, on_recording=show, on_note=notes.append)
+    for note in notes:
+        typer.echo(f"note: {note}", err=True)
     report_console().print(stats_table(stats))
 
 

@@ -25,7 +25,7 @@ import typer
 from ._terminal import bar as _bar
 from ._terminal import say as _say
 from ._terminal import summary as _summary
-from .tag_options import TagOptions, build_options, with_reader_options
+from .tag_options import TagOptions, build_options, check_list, with_reader_options
 
 if TYPE_CHECKING:  # imported where they are used: --help needs none of them (module docstring)
     from idenet_infer import Tagger, TagResults
@@ -183,11 +183,11 @@ def _plot(tracks: Tracks, results: TagResults, options: TagOptions) -> None:
     map_path = options.map_path or map_for(tracks.source)
     windows = None
     if map_path is not None and chosen:
-        from idenet_viz.map_layer import off_map_share, wrong_map_share
+        from idenet_viz.map_layer import wrong_map_warning
 
-        off = off_map_share(map_path, tracks.x, tracks.y)
-        if off > wrong_map_share(map_path):
-            _say(f"warning: {off:.0%} of the positions lie off the lanes of {map_path}: is it this recording's map?")
+        warning = wrong_map_warning(map_path, tracks.x, tracks.y)
+        if warning is not None:
+            _say(f"warning: {warning}")
         windows = rule_windows(tracks, [(p.track_id_1, p.track_id_2) for p in chosen], map_path)
     if options.gif and len(chosen) > GIF_NOTE_PAIRS:  # 232 interacting pairs of MA 000 would take 70 minutes
         minutes = len(chosen) * GIF_SECONDS / 60
@@ -367,6 +367,7 @@ def tag(
     from ._exit import USER_ERRORS
 
     try:
+        check_list(recording, list_what)
         options = build_options(
             recording, out, frames, model, threads, pairs, min_overlap, plot, map_path, gif, workers, ray
         )

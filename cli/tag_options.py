@@ -94,11 +94,18 @@ def build_options(
     return options
 
 
-def with_reader_options(options: TagOptions, agent_types: str | None, list_what: str | None) -> TagOptions:
-    """``--agent-types`` and ``--list``, checked before any reading."""
+def check_list(recording: Path, list_what: str | None) -> None:
+    """``--list``'s value and its recording, before the other options: a folder would otherwise be told
+    that tagging it needs ``--out``, and then that ``--list`` takes no ``--out``."""
     if list_what is not None and list_what not in ("tracks", "pairs"):
         raise ValueError(f"--list must be tracks or pairs, got {list_what!r}")
-    if list_what is not None and (options.recording.is_dir() or options.out or options.frames or options.plot):
+    if list_what is not None and recording.is_dir():
+        raise ValueError(f"--list prints one track file's tracks or pairs; {recording} is a folder")
+
+
+def with_reader_options(options: TagOptions, agent_types: str | None, list_what: str | None) -> TagOptions:
+    """``--agent-types`` and ``--list`` (after :func:`check_list`), checked before any reading."""
+    if list_what is not None and (options.out or options.frames or options.plot):
         raise ValueError("--list prints one recording's tracks or pairs; drop --out, --frames and --plot")
     types = tuple(t.strip() for t in (agent_types or "").split(",") if t.strip())
     if agent_types is not None and not types:
@@ -108,7 +115,7 @@ def with_reader_options(options: TagOptions, agent_types: str | None, list_what:
 
 def _check_file(options: TagOptions) -> None:
     """The single-file outputs are writable and the plotting extra is there, so no tagging is wasted."""
-    from ._options import check_writable, why_not_a_folder
+    from ._options import check_can_write_in, check_writable, why_not_a_folder
 
     out, frames, plot, map_path = options.out, options.frames, options.plot, options.map_path
     if options.workers != 1 or options.ray is not None:
@@ -129,6 +136,7 @@ def _check_file(options: TagOptions) -> None:
         raise ValueError(f"--plot {plot}: names a folder for one picture per pair; give it no {plot.suffix} suffix")
     if not plot.parent.is_dir():
         raise ValueError(f"--plot {plot}: {why_not_a_folder(plot.parent)}")
+    check_can_write_in(plot if plot.exists() else plot.parent, "--plot", plot)
     if map_path is not None and not map_path.is_file():
         raise ValueError(f"--map {map_path}: no such map file")
     try:

@@ -27,6 +27,7 @@ def build_cache(
     data: str | Path | None = None,
     scenario_names: Sequence[str] | None = None,
     on_recording: Callable[[str, Path, int, int], None] | None = None,
+    on_note: Callable[[str], None] | None = None,
 ) -> list[ScenarioCounts]:
     """Label every co-present vehicle pair of the chosen scenarios' recordings with the rules and save them as
     ``out/<scenario>/<recording>.npz`` (what ``idenet label`` does); returns the paper's statistics table.
@@ -37,7 +38,9 @@ def build_cache(
     and files of recordings no longer in the dataset are removed last: an interrupt while writing leaves
     every recording's file whole, old or new, and none missing.
     ``on_recording(scenario, path, done, total)`` is called before each recording, as in
-    :func:`idenet_train.label_stats.label_stats` (for a progress bar). Raises
+    :func:`idenet_train.label_stats.label_stats` (for a progress bar); ``on_note(text)`` once for each
+    scenario whose stop rule can label nothing (no map, or no stop positions in it), which a user labelling
+    a dataset without maps would otherwise not learn. Raises
     :class:`~idenet_infer.layout.DataError` for a bad root or scenario and
     :class:`~idenet_infer.tracks.TrackFileError` / ``OSError`` for an unreadable track file or map.
     """
@@ -52,7 +55,10 @@ def build_cache(
         return label_recording(tracks, zones, config, scenario=scenario)
 
     stats = []
-    for name, _zones, parts in label_scenarios(label, data, scenario_names, on_recording):
+    for name, zones, parts in label_scenarios(label, data, scenario_names, on_recording):
+        if not zones and on_note is not None:  # label-stats' notes, word for word
+            why = "no map" if zones is None else "the map has no stop positions"
+            on_note(f"{short_name(name)}: {why}: the stop rule labels nothing")
         folder = Path(out) / name
         folder.mkdir(parents=True, exist_ok=True)
         written = set()

@@ -21,6 +21,7 @@ balanced subset (:func:`idenet_train.dataset.balanced_index`) of the same predic
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -62,8 +63,15 @@ class Predictions:
 
 
 @torch.no_grad()
-def predict(model: IDENet, samples, batch_size: int = 64, rotation_seed: int | None = None) -> Predictions:
-    """Run :meth:`IDENet.tag` over every whole pair; ``rotation_seed`` rotates each pair by a random angle."""
+def predict(
+    model: IDENet,
+    samples,
+    batch_size: int = 64,
+    rotation_seed: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Predictions:
+    """Run :meth:`IDENet.tag` over every whole pair; ``rotation_seed`` rotates each pair by a random angle;
+    ``progress(done, total)`` after each batch, in pairs (every training pair takes minutes)."""
     model.eval()
     lengths = lengths_of(samples)
     n, S = len(lengths), int(samples.offsets[-1])
@@ -74,6 +82,7 @@ def predict(model: IDENet, samples, batch_size: int = 64, rotation_seed: int | N
     angles = None
     if rotation_seed is not None:
         angles = np.random.default_rng(rotation_seed).uniform(0, 2 * np.pi, n).astype(np.float32)
+    done = 0
     for index in sequential_batches(lengths, batch_size):
         batch = make_batch(samples, index)
         angle = None if angles is None else torch.from_numpy(angles[index])
@@ -85,6 +94,9 @@ def predict(model: IDENet, samples, batch_size: int = 64, rotation_seed: int | N
             steps = slice(int(samples.offsets[i]), int(samples.offsets[i + 1]))
             p_when[steps] = when[b, : lengths[i]]
             p_what[steps] = what[b, : lengths[i]]
+        done += len(index)
+        if progress is not None:
+            progress(done, n)
     return Predictions(p_whether, p_when, p_what, np.asarray(samples.offsets), logit)
 
 
@@ -216,6 +228,13 @@ def step_signature(samples) -> dict[str, np.ndarray]:
         "speed_gap_mps": np.abs(speed[:, 0] - speed[:, 1]),
         "fast_brakes": (accel[np.arange(len(f)), fast] < BRAKE_MPS2).astype(np.float64),
     }
+
+
+#: :func:`name_types`'s rule in one sentence, for reports that say how their types were named.
+NAMING_RULE = (
+    "Noticing: the type in which the faster car brakes most often; Caution: the one of the other two with the "
+    "smaller mean relative speed; Yielding: the other"
+)
 
 
 def name_types(samples, preds: Predictions) -> tuple[list[str], dict]:
@@ -452,11 +471,13 @@ def evaluate(
     whether_from_when: bool = False,
     types: bool = True,
     preds: Predictions | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     """All metrics for one split: on every pair (``every_pair``, calibration), and the paper's whether/when
     figures on the balanced subset, plus (``types``) the type metrics under a second rotation. ``preds`` are
-    the model's on ``samples`` if at hand (as for :func:`robustness`), else they are computed."""
-    preds = preds if preds is not None else predict(model, samples, batch_size)
+    the model's on ``samples`` if at hand (as for :func:`robustness`), else they are computed; ``progress``
+    follows the passes of the network it makes (:func:`predict`)."""
+    preds = preds if preds is not None else predict(model, samples, batch_size, progress=progress)
     windows = predicted_windows(preds)
     every = every_pair_metrics(samples, preds.p_whether > model.cfg.whether_threshold, windows)
     every["calibration"] = calibration_error(samples.whether, preds.p_whether)
@@ -466,7 +487,7 @@ def evaluate(
     )
     metrics["every_pair"] = every
     if types:
-        metrics.update(type_metrics(preds, predict(model, samples, batch_size, rotation_seed=seed)))
+        metrics.update(type_metrics(preds, predict(model, samples, batch_size, rotation_seed=seed, progress=progress)))
     return metrics
 
 

@@ -27,9 +27,9 @@ import numpy as np
 
 from idenet_infer.files import atomic_write, write_results_section
 from idenet_infer.layout import short_name
-from idenet_train.cache import load_split
+from idenet_train.cache import DataError, load_split
 from idenet_train.dataset import Samples
-from idenet_train.evaluate import evaluate, named_shares
+from idenet_train.evaluate import NAMING_RULE, evaluate, named_shares
 from idenet_train.losses import LossWeights
 from idenet_train.model import EXTRA_INPUTS
 from idenet_train.train import TrainConfig, preset, train
@@ -193,21 +193,23 @@ def run_experiments(
     base = base or preset("small")
     runner = Runner(cache, base, budget, work, log)
     S = runner.scenarios
+    if len(S) < 2:  # Transfer would train on the scenario it tests
+        raise DataError(f"{cache}: experiments test transfer to an unseen scenario; label at least two scenarios")
     grid: dict = {v: {s: {} for s in S} for v in VARIANTS}
     for variant in VARIANTS:
         cfg = replace(base, model=replace(base.model, variant=variant))
         for s in S:
-            others = [o for o in S if o != s] or [s]
+            others = [o for o in S if o != s]
             grid[variant][s]["Single"] = runner.run(f"{variant}-single-{short_name(s)}", cfg, [s], [s])["test"]
             transfer = runner.run(f"{variant}-transfer-{short_name(s)}", cfg, others, [s])
             grid[variant][s]["Transfer"] = transfer["test"]
             grid[variant][s]["Finetune"] = runner.run(
                 f"{variant}-finetune-{short_name(s)}", cfg, [s], [s], init=transfer["model"]
             )["test"]
-    ft = next((s for s in S if short_name(s) == "FT"), S[0])
+    ft = next((s for s in S if short_name(s) == "FT"), S[0])  # the paper's ablation scenario, where cached
     mixed = replace(base, model=replace(base.model, variant="mixed"))
     ablation_ft: dict = {setting: {"ours": grid["mixed"][ft][setting]} for setting in SETTINGS}
-    others = [o for o in S if o != ft] or [ft]
+    others = [o for o in S if o != ft]
     for ab in ABLATIONS:
         cfg = ablated(mixed, ab)
         ablation_ft["Single"][ab] = runner.run(f"ft-single-{ab}", cfg, [ft], [ft])["test"]
@@ -255,7 +257,10 @@ def run_experiments(
         "scenarios": S,
         "wall_seconds": round(time.perf_counter() - t0, 1),
         "grid": grid,
+        "ablation_scenario": ft,
         "ablation_ft": ablation_ft,
+        "whether_rule": "p_whether above each run's threshold, fitted on its validation pairs",
+        "naming_rule": NAMING_RULE,
         "ablation_all": ablation_all,
         "tasks": tasks,
         "inputs": inputs,
@@ -267,6 +272,13 @@ def run_experiments(
         fh.write(json.dumps(results, indent=1, default=float) + "\n")
     write_results_section(out, "experiments", render(results))
     return results
+
+
+#: The first naming rule, which a results file that records none used (docs/RESULTS.json, 2026-12-14); with
+#: it, such a file still renders as what it is.
+OLD_NAMING_RULE = (
+    "Yielding: smallest mean distance; Caution: smallest mean relative speed of the rest; Noticing: the remaining one"
+)
 
 
 def _f(x: float | None) -> str:
@@ -304,8 +316,8 @@ def _header(r: dict) -> list[str]:
         f"Budget: every run trains {b['epochs']} epochs on at most {b['max_train']} randomly chosen training pairs "
         f"(seed {b['seed']}), keeps its best epoch by validation (whether acc + when IoU@0.6 acc) on at most "
         f"{b['max_val']} validation pairs, and is tested on "
-        f"{tested} "
-        f"(seeded subsample, the same for every block). Model: the `small` preset "
+        f"{tested}{'' if b['max_test'] is None else ' (seeded subsample, the same for every block)'}. "
+        "Model: the `small` preset "
         f"(hidden {m['hidden']}, {m['heads']} heads, {m['blocks']} ST-Block{_extra_inputs(m)}), "
         f"lr {r['base_config']['lr']}, "
         f"batch {r['base_config']['batch_size']}, training crops of {r['base_config']['max_len']} steps; "
@@ -318,7 +330,8 @@ def _header(r: dict) -> list[str]:
         + " (train/val/test).",
         "",
         "Cells are **when IoU@0.6 acc / whether acc** (predicted window = longest run of steps with "
-        "p_when > 0.5; whether = p_whether > 0.5, on labelled pairs). Paper values beside ours.",
+        f"p_when > 0.5; whether = {r.get('whether_rule', 'p_whether > 0.5')}, on labelled pairs). Paper values "
+        "beside ours.",
         "",
     ]
 
@@ -345,11 +358,14 @@ def _st_block_table(r: dict) -> list[str]:
 def _preprocessing_tables(r: dict) -> list[str]:
     cols = (*ABLATIONS, "ours")
     head = "| " + " | ".join(ABLATION_TITLES[c] for c in cols) + " |"
-    lines = ["", "## 2. Preprocessing ablation", "", "On FT, mixed block (ours / paper):", ""]
+    on = short_name(r.get("ablation_scenario", "FT"))
+    paper_on = "paper" if on == "FT" else "paper, which ablated FT only"
+    lines = ["", "## 2. Preprocessing ablation", "", f"On {on}, mixed block (ours / {paper_on}):", ""]
     lines += ["| Setting " + head, "|---|" + "---|" * len(cols)]
     for setting in SETTINGS:
         row = r["ablation_ft"][setting]
-        cells = [f"{_pair(row[c])} ({_paper_pair(PAPER_ABLATION_FT_MIXED[setting][i])})" for i, c in enumerate(cols)]
+        paper = PAPER_ABLATION_FT_MIXED[setting] if on == "FT" else [None] * len(cols)  # the paper ablated FT only
+        cells = [f"{_pair(row[c])} ({_paper_pair(paper[i])})" for i, c in enumerate(cols)]
         lines.append(f"| {setting} | " + " | ".join(cells) + " |")
     lines += ["", "On all scenarios (ours / paper):", "", "| Block " + head, "|---|" + "---|" * len(cols)]
     for v in VARIANTS:
@@ -388,8 +404,7 @@ def _types_table(r: dict) -> list[str]:
         "",
         "## 4. Types: shares over predicted-window steps and confidence (all scenarios, mixed)",
         "",
-        "Types are named by their signature on the training pairs (Yielding: smallest mean distance; Caution: "
-        "smallest mean relative speed of the rest; Noticing: the remaining one).",
+        f"Types are named by their signature on the training pairs ({r.get('naming_rule', OLD_NAMING_RULE)}).",
         "",
         "| | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),

@@ -252,7 +252,8 @@ def run_type_check(
     shares, by_scenario = {}, {}
     for split in ("train", "test"):
         log(f"type shares on every {split} pair ({len(every[split]):,})")
-        wt = type_analysis.window_types(predict(ckpt.model, every[split]), type_names, ckpt.config.whether_threshold)
+        preds = predict(ckpt.model, every[split], progress=_every_tenth(log))  # minutes on every train pair
+        wt = type_analysis.window_types(preds, type_names, ckpt.config.whether_threshold)
         shares[split] = dict(zip(type_names, wt.shares().tolist(), strict=True))
         by_scenario[split] = type_analysis.shares_by_scenario(wt, every[split].scenario)
     both = [s for s in by_scenario["train"] if s in by_scenario["test"]]

@@ -55,6 +55,16 @@ def wrong_map_share(map_path: str | os.PathLike) -> float:
     return WRONG_AV2_MAP_SHARE if is_argoverse2_map(map_path) else WRONG_MAP_SHARE
 
 
+def wrong_map_warning(map_path: str | os.PathLike, x, y) -> str | None:
+    """The warning for a map off whose lanes more of the positions ``x``, ``y`` lie than
+    :func:`wrong_map_share` allows (another scenario's map), else None: what ``idenet-tag --plot`` and
+    ``idenet explain`` print before that map's stop lines decide a rule window."""
+    off = off_map_share(map_path, x, y)
+    if off <= wrong_map_share(map_path):
+        return None
+    return f"{off:.0%} of the positions lie off the lanes of {map_path}: is it this recording's map?"
+
+
 def off_map_share(map_path: str | os.PathLike, x, y) -> float:
     """The share of positions ``x``, ``y`` (m, the tracks' frame) farther than about :data:`MAP_NEAR_M`
     from every lane boundary of the map: near 0 on the recording's own map, large on another scenario's

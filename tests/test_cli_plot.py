@@ -166,6 +166,22 @@ def test_bad_plot_options_fail_before_tagging(args: list[str], fragment: str, re
     assert not (tmp_path / "plots").exists()
 
 
+def test_plot_into_a_folder_that_cannot_be_written_fails_before_tagging(
+    recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+
+    real = os.access
+    monkeypatch.setattr(
+        os, "access", lambda path, mode: not (Path(path) == tmp_path and mode & os.W_OK) and real(path, mode)
+    )
+    for plot in (tmp_path, tmp_path / "plots"):  # the folder itself, or the one it would be made in
+        result = invoke(recording, "--plot", plot)
+        assert result.exit_code == 1
+        assert_one_line_error(result, f"--plot {plot}: folder {tmp_path} is not writable")
+        assert "tagged" not in result.stderr and list(tmp_path.iterdir()) == []
+
+
 def test_plot_refuses_every_picture_suffix_matplotlib_writes_as_a_new_folder_name() -> None:
     from idenet_cli.tag_options import PICTURE_SUFFIXES
     from matplotlib.backend_bases import FigureCanvasBase

@@ -82,6 +82,14 @@ def test_bad_reader_options_are_one_error_line(crossing, args, message):
     assert "Traceback" not in result.output + result.stderr
 
 
+@pytest.mark.parametrize("extra", [[], ["--out", "events.csv"]])
+def test_list_of_a_folder_says_it_takes_one_track_file_whatever_else_is_given(crossing, extra):
+    folder = crossing.parent
+    result = invoke(folder, "--list", "pairs", *extra)
+    assert result.exit_code == 1
+    assert result.stderr == f"error: --list prints one track file's tracks or pairs; {folder} is a folder\n"
+
+
 def test_a_duplicated_column_is_one_error_line_and_exit_1(tmp_path):
     path = tmp_path / "t.csv"
     path.write_text("track_id,frame_id,timestamp_ms,x,y,vx,vy,x\n1,1,100,0,0,1,0,0\n")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -384,6 +385,33 @@ def test_an_output_that_cannot_be_written_or_names_an_input_is_refused_before_th
     assert result.exit_code == 1, result.output
     assert message.format(tmp=tmp_path) in result.output and "Traceback" not in result.output
     assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before  # nothing written
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["label", "--data", "{tmp}/root", "--out", "{locked}/labels"],
+        ["train", "--data", "{cache}", "--out", "{locked}/run", "--epochs", "1"],
+        ["analyze", "{ckpt}", "--data", "{cache}", "--out", "{locked}/figures"],
+        ["experiments", "--data", "{cache}", "--out", "{tmp}/R.md", "--work", "{locked}/work"],
+    ],
+)
+def test_an_output_folder_in_a_folder_that_cannot_be_written_is_refused_before_the_work(
+    cache, checkpoint, tmp_path, monkeypatch, args
+):
+    import os
+
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    (tmp_path / "root" / "recorded_trackfiles").mkdir(parents=True)
+    real = os.access  # a chmod would not do: root writes anywhere
+    monkeypatch.setattr(
+        os, "access", lambda path, mode: not (Path(path) == locked and mode & os.W_OK) and real(path, mode)
+    )
+    result = _cli(*[a.format(cache=cache, ckpt=checkpoint, tmp=tmp_path, locked=locked) for a in args])
+    assert result.exit_code == 1, result.output
+    assert f"folder {locked} is not writable" in result.output and "Traceback" not in result.output
+    assert list(locked.iterdir()) == [] and not (tmp_path / "R.md").exists()
 
 
 @pytest.mark.parametrize("damage", ["no type names", "foreign config", "other width"])

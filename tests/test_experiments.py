@@ -89,17 +89,48 @@ def test_an_out_that_cannot_take_the_report_is_refused_before_any_run(tmp_path):
         assert not (tmp_path / "work").exists()
 
 
-def test_a_cache_without_test_recordings_is_refused_before_any_run(tmp_path):
+def _refused_before_any_run(tmp_path, recordings: tuple[str, ...], message: str) -> None:
+    """``run_experiments`` on a cache of FT's ``recordings`` raises ``message`` and writes nothing."""
     import pytest
 
     from idenet_infer.layout import DataError
 
     cache = tmp_path / "labels"
-    for k, recording in enumerate(("vehicle_tracks_001", "vehicle_tracks_002")):  # validation and training only
+    for k, recording in enumerate(recordings):
         save_samples(
             make_samples(8, seed=k, min_len=10, max_len=16, scenario="DR_USA_Roundabout_FT", recording=recording),
             cache / "DR_USA_Roundabout_FT" / f"{recording}.npz",
         )
-    with pytest.raises(DataError, match="no test samples for FT"):
+    with pytest.raises(DataError, match=message):
         run_experiments(cache, tmp_path / "R.md", Budget(epochs=1, max_train=8, max_val=4), "t", tmp_path / "w", print)
     assert not (tmp_path / "w").exists() and not (tmp_path / "R.md").exists()
+
+
+def test_a_cache_without_test_recordings_is_refused_before_any_run(tmp_path):
+    _refused_before_any_run(tmp_path, ("vehicle_tracks_001", "vehicle_tracks_002"), "no test samples for FT")
+
+
+def test_the_report_says_how_its_own_runs_decided_named_and_tested():
+    """What a report's text claims comes from its results file: the threshold and naming rules it ran
+    under, the scenario it ablated, whether its test split was subsampled."""
+    from pathlib import Path
+
+    from idenet_train.evaluate import NAMING_RULE
+    from idenet_train.experiments import render
+
+    old = json.loads((Path(__file__).resolve().parents[1] / "docs" / "RESULTS.json").read_text())
+    assert "p_whether > 0.5" in render(old) and "Yielding: smallest mean distance" in render(old)  # as it ran
+    new = dict(old, budget=dict(old["budget"], max_test=None), ablation_scenario="DR_USA_Intersection_MA")
+    new.update(whether_rule="p_whether above each run's threshold", naming_rule=NAMING_RULE)
+    text = render(new)
+    assert "tested on the whole test split. Model:" in text and "seeded subsample" not in text
+    assert "whether = p_whether above each run's threshold, on labelled pairs" in text
+    assert f"({NAMING_RULE})" in text
+    assert "On MA, mixed block (ours / paper, which ablated FT only):" in text
+    ablation = text.split("## 2. Preprocessing ablation")[1].split("On all scenarios")[0]
+    assert ablation.count("(n/a)") == 3 * 4  # no paper figures beside another scenario's
+
+
+def test_a_cache_of_one_scenario_is_refused_before_any_run(tmp_path):  # its Transfer would train on itself
+    recordings = ("vehicle_tracks_000", "vehicle_tracks_001", "vehicle_tracks_002")
+    _refused_before_any_run(tmp_path, recordings, "label at least two scenarios")

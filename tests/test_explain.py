@@ -3,6 +3,8 @@ and, when the data is present, on a real pair; the verdicts are always the label
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import osm_maps
 import pytest
@@ -115,6 +117,25 @@ def test_command_prints_each_rules_reading_with_the_map_given(stop_scene):
     assert f"map: {osm} (1 stop positions)" in result.output
     assert "car 1 stands 0.8 s" in result.output and "(sign_ref_line)" in result.output
     assert "label: positive, window steps 7-32" in result.output
+
+
+def test_command_warns_of_a_map_off_whose_lanes_the_recording_lies(stop_scene, tmp_path):
+    track_file, _ = stop_scene
+
+    def roads(shift_m: float) -> Path:  # the scene's two roads, whole, moved by shift_m
+        osm, far = osm_maps.OsmWriter(), np.array([[-200.0, 0.0], [200.0, 0.0]]) + shift_m
+        west, east, north, south = (np.array(v) for v in ([-2.0, 0.0], [2.0, 0.0], [0.0, 2.0], [0.0, -2.0]))
+        osm.lanelet(far[:, ::-1] + west, far[:, ::-1] + east)  # northbound, x in [-2, 2]
+        osm.lanelet(far + north, far + south)  # eastbound, y in [-2, 2]
+        return osm.write(tmp_path / f"roads{shift_m:g}.osm")
+
+    result = runner.invoke(app, ["explain", str(track_file), "--pair", "2-1", "--map", str(roads(0.0))])
+    assert result.exit_code == 0 and "warning" not in result.stderr  # the scene lies on this map
+    other = roads(5000.0)  # another scenario's map: its lanes 5 km away
+    result = runner.invoke(app, ["explain", str(track_file), "--pair", "2-1", "--map", str(other)])
+    assert result.exit_code == 0, result.output
+    warning = f"warning: 100% of the positions lie off the lanes of {other}: is it this recording's map?"
+    assert result.stderr.splitlines() == [warning]
 
 
 def test_command_plot_writes_a_picture(stop_scene, tmp_path):

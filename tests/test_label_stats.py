@@ -188,6 +188,16 @@ runner = CliRunner()
 _register()
 
 
+def test_label_notes_each_scenario_whose_stop_rule_labels_nothing_as_label_stats_does(root, tmp_path):
+    result = runner.invoke(app, ["label", "--data", str(root), "--out", str(tmp_path / "labels")])
+    assert result.exit_code == 0, result.output
+    notes = [line for line in result.stderr.splitlines() if line.startswith("note: ")]
+    assert notes == [
+        "note: FT: the map has no stop positions: the stop rule labels nothing",
+        "note: RR: no map: the stop rule labels nothing",
+    ]
+
+
 def test_tables_redirected_to_a_file_keep_every_cell_whole_and_the_progress_stays_on_stderr(root):
     result = runner.invoke(app, ["label-stats", "--data", str(root)], env={"COLUMNS": "40"})  # not a terminal
     assert result.exit_code == 0, result.output
