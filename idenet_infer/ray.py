@@ -39,28 +39,53 @@ class TaggerActor:
         return path, tag_recording(self._tagger, Path(path), min_overlap_s, agent_types)
 
 
-#: Seconds a cluster's ``HOST:PORT`` may take to accept a connection before it counts as unreachable.
+#: Seconds a cluster's ``HOST:PORT`` may take to accept a connection (and to answer it) before it counts
+#: as unreachable.
 CONNECT_TIMEOUT_S = 5.0
+#: The HTTP/2 client preface and an empty SETTINGS frame. A Ray head's GCS and its client server are gRPC
+#: servers, which answer with a SETTINGS frame of their own (HTTP/2's server preface, RFC 9113 3.4);
+#: anything else listening there (Ray's dashboard on 8265, a web server) does not.
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+#: The frame type of SETTINGS, the fourth byte of a frame's 9-byte header.
+SETTINGS_FRAME = 4
 
 
 def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
-    """``ConnectionError`` naming ``address`` when nothing accepts a connection at its host and port.
+    """``ConnectionError`` naming ``address`` when nothing accepts a connection at its host and port, or
+    what does is no gRPC server, so no Ray head.
 
-    Ray itself retries an unreachable head for minutes, printing a warning line every few seconds; a plain
-    TCP connect answers in at most ``timeout_s``. ``local`` and ``auto`` (and any form that is not
-    ``[ray://]HOST:PORT``) are left to Ray, which judges them quickly.
+    Ray itself retries such an address for minutes, printing a C++ warning line every few seconds; a TCP
+    connect and the HTTP/2 greeting answer in at most twice ``timeout_s``. ``local`` and ``auto`` (and any
+    form that is not ``[ray://]HOST:PORT``) are left to Ray, which judges them quickly.
     """
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if address in ("local", "auto") or not sep or not port.isdigit():
         return
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
-            pass
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as sock:
+            sock.sendall(HTTP2_PREFACE)
+            header = _read_upto(sock, 9)
     except OSError as err:
         reason = "timed out" if isinstance(err, TimeoutError) else (err.strerror or str(err))
         raise ConnectionError(
             f"Ray at {address}: nothing answers on {host}:{port} ({reason}); is the head running?"
         ) from None
+    if len(header) < 9 or header[3] != SETTINGS_FRAME:
+        raise ConnectionError(
+            f"Ray at {address}: {host}:{port} answers, but not as a Ray head (no gRPC there); give the address "
+            "`ray start --head` printed (its port 6379 by default, 10001 for ray://), not the dashboard's"
+        )
+
+
+def _read_upto(sock: socket.socket, n: int) -> bytes:
+    """Up to ``n`` bytes, fewer when the peer closes or stops answering within the socket's timeout."""
+    data = b""
+    try:
+        while len(data) < n and (chunk := sock.recv(n - len(data))):
+            data += chunk
+    except TimeoutError:
+        pass
+    return data
 
 
 def connect(address: str, workers: int) -> bool:

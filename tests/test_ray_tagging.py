@@ -50,11 +50,48 @@ def test_an_address_nothing_listens_at_fails_in_seconds_without_asking_ray(monke
     for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
         with pytest.raises(ConnectionError, match=rf"Ray at {address}: nothing answers on 127.0.0.1:{port} \("):
             backend.connect(address, 1)
-    with socket.socket() as head:  # something listening: the check lets Ray take over
-        head.bind(("127.0.0.1", 0))
-        head.listen()
-        backend.check_reachable(f"127.0.0.1:{head.getsockname()[1]}")
     backend.check_reachable("auto")  # Ray's own forms: judged by Ray, quickly
+
+
+def _listener(reply: bytes | None):
+    """A server on a free local port that reads a client's greeting and answers ``reply`` (None: never)."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+
+    def serve() -> None:
+        with server:
+            conn, _ = server.accept()
+            with conn:
+                conn.recv(64)
+                if reply is not None:
+                    conn.sendall(reply)
+                    conn.recv(64)  # until the client hangs up
+                else:
+                    conn.recv(64)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return f"127.0.0.1:{server.getsockname()[1]}"
+
+
+@pytest.mark.parametrize(
+    ("reply", "passes"),
+    [
+        (bytes([0, 0, 0, 4, 0, 0, 0, 0, 0]), True),  # a gRPC server's SETTINGS frame: a Ray head lets Ray on
+        (b"HTTP/1.1 400 Bad Request\r\n\r\n", False),  # the dashboard's port, a web server
+        (None, False),  # accepts and never answers
+    ],
+)
+def test_an_address_that_answers_but_not_as_a_ray_head_fails_in_seconds(reply, passes):
+    import idenet_infer.ray as backend
+
+    address = _listener(reply)
+    if passes:
+        backend.check_reachable(address, timeout_s=2.0)
+        return
+    with pytest.raises(ConnectionError, match=rf"Ray at {address}: {address} answers, but not as a Ray head"):
+        backend.check_reachable(address, timeout_s=0.5)
 
 
 def test_a_cluster_that_cannot_be_reached_fails_before_the_run_makes_its_parts_folder(
