@@ -258,20 +258,28 @@ def test_pattern_codes_and_order():
     assert pattern_code([1, 0, 0], names) == "C-T9"
 
 
-def test_metrics_log_errors(tmp_path):
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (None, "no metrics log"),
+        ('{"epoch": 1}\nnot json\n', "line 2"),
+        ("[1, 2]\n", "line 1: not a JSON object"),
+        ('{"epoch": "one", "train": [1], "val": {"note": "x"}}\n', "no numeric train or val entries"),
+    ],
+)
+def test_a_metrics_log_that_is_missing_or_not_a_log_is_refused_naming_why(tmp_path, text, message):
     from idenet_viz.analysis import read_metrics_log
 
-    with pytest.raises(FileNotFoundError, match="no metrics log"):
-        read_metrics_log(tmp_path / "metrics.jsonl")
-    (tmp_path / "metrics.jsonl").write_text('{"epoch": 1}\nnot json\n')
-    with pytest.raises(ValueError, match="line 2"):
-        read_metrics_log(tmp_path / "metrics.jsonl")
-    (tmp_path / "metrics.jsonl").write_text("[1, 2]\n")
-    with pytest.raises(ValueError, match="line 1: not a JSON object"):
-        read_metrics_log(tmp_path / "metrics.jsonl")
-    (tmp_path / "metrics.jsonl").write_text('{"epoch": "one", "train": [1], "val": {"note": "x"}}\n')
-    with pytest.raises(ValueError, match="no numeric train or val entries"):
-        read_metrics_log(tmp_path / "metrics.jsonl")
+    path = tmp_path / "metrics.jsonl"
+    if text is not None:
+        path.write_text(text)
+    with pytest.raises(FileNotFoundError if text is None else ValueError, match=message):
+        read_metrics_log(path)
+
+
+def test_a_metrics_log_with_one_numeric_entry_is_read(tmp_path):
+    from idenet_viz.analysis import read_metrics_log
+
     (tmp_path / "metrics.jsonl").write_text('{"epoch": "one", "train": {"loss": 0.5}}\n')
     assert read_metrics_log(tmp_path / "metrics.jsonl") == [{"epoch": "one", "train": {"loss": 0.5}}]
 
