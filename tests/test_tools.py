@@ -231,6 +231,7 @@ def test_false_waits_tabulates_an_uncompressed_root(waits_cache, capsys):
     assert main(args) == 0
     out = capsys.readouterr().out
     assert out.startswith("val: FT;") and "| false positives |" in out and "every-pair F1" in out
+    assert re.search(r"\n\d+ of the model's \d+ false positives are such waits\n", out)
 
 
 def test_false_waits_refuses_a_wrong_root_naming_it_before_the_model_runs(waits_cache, tmp_path, capsys, monkeypatch):

@@ -328,6 +328,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     where = f"{args.split}: " + ", ".join(sorted({short_name(s) for s in samples.scenario}))
     print(f"{where}; {int(waits.sum()):,} of {len(samples):,} pairs with a standstill > {rule.stop_positive_s:g} s")
+    false = decided & (samples.whether == NEGATIVE)
+    print(f"{int((false & waits).sum()):,} of the model's {int(false.sum()):,} false positives are such waits")
     print()
     bands = [
         f"line <= {rule.stop_reach_m:g} m",
