@@ -39,6 +39,7 @@ def explain(
     \b
       idenet explain DATA/recorded_trackfiles/DR_USA_Intersection_MA/vehicle_tracks_000.csv.gz --pair 63-65
     """
+    from idenet_infer.errors import printable
     from idenet_infer.layout import map_for
     from idenet_infer.tracks import TrackFileError, load_tracks
     from idenet_train.explain import PairError, explain_pair
@@ -69,7 +70,7 @@ def explain(
 
             warning = wrong_map_warning(map_file, tracks.x, tracks.y)
             if warning is not None:
-                typer.echo(f"warning: {warning}", err=True)
+                typer.echo(printable(f"warning: {warning}"), err=True)  # a path may hold control characters
         explanation = explain_pair(tracks, ids, zones)
         if plot is not None:
             from idenet_viz.explain_plot import plot_explanation

@@ -51,7 +51,8 @@ class ModelInfo:
 
     Attributes:
         source: the model file's path, used in messages.
-        model_version: the export's name for the weights (``idenet-<variant>-h<hidden>-<digest>``).
+        model_version: the export's name for the weights (``idenet-<variant>-h<hidden>-<digest>``,
+            ``-int8`` added for the int8 twin).
         features: the per-agent raw input features, in input order (must equal ``pairs.FEATURES``).
         frame_interval_ms: the frame interval the network was trained at (ms, 1 to 60,000); other
             recordings at another interval are resampled to it.

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from idenet_infer import track_csv
-from idenet_infer.track_csv import read_csv_columns, read_header, read_interaction_csv
+from idenet_infer.track_csv import csv_lines, read_csv_columns, read_header, read_interaction_csv
 from idenet_infer.tracks import (
     REQUIRED_COLUMNS,
     TrackFileError,
@@ -85,7 +85,8 @@ def read_recording(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks | C
         return read_interaction_cases(path, agent_types=agent_types)
     if "xCenter" in header or ("xVelocity" in header and "laneId" in header):
         return read_levelx(path, agent_types=agent_types)
-    return tracks_from_columns(read_interaction_csv(path), source=str(path), agent_types=agent_types)
+    columns = read_interaction_csv(path)
+    return tracks_from_columns(columns, source=str(path), agent_types=agent_types, row_numbers=csv_lines(columns))
 
 
 def read_interaction_cases(path: Path, *, agent_types: Iterable[str] = ()) -> Cases:
@@ -208,7 +209,10 @@ def read_levelx(path: Path, *, agent_types: Iterable[str] = ()) -> Tracks:
         "length": length,
         "width": width,
     }
-    tracks = tracks_from_columns(table, source=str(path), agent_types=agent_types, frame_interval_ms=1000 / frame_rate)
+    interval = 1000 / frame_rate
+    tracks = tracks_from_columns(
+        table, source=str(path), agent_types=agent_types, frame_interval_ms=interval, row_numbers=csv_lines(cols)
+    )
     if not unlisted:
         return tracks
     # "unknown" is no vehicle class: those tracks would never be paired, without a word

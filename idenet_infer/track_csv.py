@@ -81,6 +81,13 @@ def read_header(path: Path) -> list[str]:
 TEXT_COLUMNS = frozenset({"track_id", "agent_type", "case_id"})
 
 
+def csv_lines(columns: dict[str, np.ndarray]) -> np.ndarray | None:
+    """Each row's line in the CSV file ``columns`` were read from (the header is line 1), what messages
+    name; None for a file without rows (the table's own checks say so)."""
+    n = len(next(iter(columns.values()))) if columns else 0
+    return np.arange(2, n + 2) if n else None
+
+
 def read_interaction_csv(path: Path) -> dict[str, np.ndarray]:
     """The INTERACTION columns of a CSV track file as arrays (numeric ones float64, text ones str)."""
     return read_csv_columns(path, REQUIRED_COLUMNS, (*OPTIONAL_COLUMNS, "case_id"), TEXT_COLUMNS)

@@ -221,16 +221,16 @@ def load_tracks(path: str | os.PathLike, *, agent_types: Iterable[str] = ()) -> 
 
 @dataclass(frozen=True)
 class _Where:
-    """Where a value sits, for messages: the source's name, and each row's line in it."""
+    """Where a value sits, for messages: the source's name, and what it calls each row."""
 
     source: str
-    lines: np.ndarray | None = None  # None: the index + 2 (a CSV file's line, the header being line 1)
+    lines: np.ndarray | None = None  # None: the row's position from 0 (a table in memory: df.iloc[i])
 
     def __str__(self) -> str:
         return self.source
 
     def row(self, i: int) -> str:
-        return f"row {int(self.lines[i]) if self.lines is not None else i + 2}"
+        return f"row {int(self.lines[i]) if self.lines is not None else i}"
 
 
 def _same_length(get: Callable[[str], np.ndarray], source: str, n: int) -> Callable[[str], np.ndarray]:
@@ -335,8 +335,8 @@ def tracks_from_columns(
             (:mod:`idenet_infer.columns`; those libraries are not imported here).
         source: the name used in messages.
         agent_types: extra agent types to pair as vehicles.
-        row_numbers: what messages call each row (its line in the file the columns came from); by
-            default the index + 2, the line of a CSV file with a header.
+        row_numbers: what messages call each row (the file readers pass its line in the file); by
+            default its position from 0, as ``df.iloc[i]`` of the table given.
         frame_interval_ms: the frame interval where the source states it (a levelXdata recordingMeta's
             frame rate: at 29.97 Hz an interval estimated from whole-ms timestamps drifts 2 ms over two
             minutes); by default estimated from the timestamps. They are checked against it either way.
@@ -637,19 +637,12 @@ def _plausibility(tracks: Tracks, found: list[str], order: np.ndarray, source: _
 
 
 def as_tracks(tracks: Tracks | Mapping[str, object] | str | os.PathLike) -> Tracks:
-    """Accept what users naturally have: a :class:`Tracks`, a path, or a table (dict, DataFrame, Arrow).
-
-    A table's messages name its rows by position from 0 (``df.iloc[i]``), not as a CSV file's lines: the
-    table in memory is what the user holds."""
+    """Accept what users naturally have: a :class:`Tracks`, a path, or a table (dict, DataFrame, Arrow)."""
     if isinstance(tracks, Tracks):
         return tracks
     if isinstance(tracks, str | os.PathLike):
         return load_tracks(tracks)
-    try:
-        positions = np.arange(len(tracks["track_id"]))
-    except (KeyError, TypeError, ValueError, IndexError):  # no such column: tracks_from_columns says so
-        positions = None
-    return tracks_from_columns(tracks, row_numbers=positions)
+    return tracks_from_columns(tracks)
 
 
 __all__ = [

@@ -47,6 +47,7 @@ def build_cache(
     import numpy as np
 
     from idenet_train.dataset import balanced_counts, label_recording, label_scenarios, save_samples
+    from idenet_train.label_stats import stop_rule_note
     from idenet_train.labels import NEGATIVE, NOT_SURE, POSITIVE, LabelConfig
 
     config = LabelConfig()
@@ -56,9 +57,9 @@ def build_cache(
 
     stats = []
     for name, zones, parts in label_scenarios(label, data, scenario_names, on_recording):
-        if not zones and on_note is not None:  # label-stats' notes, word for word
-            why = "no map" if zones is None else "the map has no stop positions"
-            on_note(f"{short_name(name)}: {why}: the stop rule labels nothing")
+        note = stop_rule_note(zones is not None, len(zones or ()))
+        if note is not None and on_note is not None:
+            on_note(f"{short_name(name)}: {note}")
         folder = Path(out) / name
         folder.mkdir(parents=True, exist_ok=True)
         written = set()

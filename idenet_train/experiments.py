@@ -1,8 +1,9 @@
 """The paper's experiments under a small CPU budget, written as one section of a Markdown report.
 
 1. ST-Block comparison: {lstm, transformer, mixed} x {Single, Transfer, Finetune} x scenarios;
-2. preprocessing ablation (zscore, no random rotation, no coordinate invariance): on FT for the three
-   settings with the mixed block, and on all scenarios for the three blocks;
+2. preprocessing ablation (zscore, no random rotation, no coordinate invariance): on FT (the first
+   scenario where the cache has no FT; the paper's figures are FT's) for the three settings with the
+   mixed block, and on all scenarios for the three blocks;
 3. multi-task ablation (whether only, when only, whether+when, all) on all scenarios, with best epoch;
 4. type shares train vs test and the confident-step share of the full mixed model on all scenarios;
 5. input ablation: the base model without each of its inputs beyond the paper's (``model.EXTRA_INPUTS``)
@@ -11,7 +12,8 @@
 Budget: every run trains ``epochs`` epochs on at most ``max_train`` randomly chosen training pairs
 (seeded), selects its epoch on at most ``max_val`` validation pairs, and is tested on the test split
 (or a seeded subsample of ``max_test`` pairs of it). Single = train/test on one scenario; Transfer = train
-on the other scenarios; Finetune = the Transfer model trained further on the scenario.
+on the other scenarios (so the cache needs two at least); Finetune = the Transfer model trained further on
+the scenario.
 """
 
 from __future__ import annotations
@@ -26,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from idenet_infer.files import atomic_write, write_results_section
-from idenet_infer.layout import short_name
-from idenet_train.cache import DataError, load_split
+from idenet_infer.layout import DataError, short_name
+from idenet_train.cache import load_split
 from idenet_train.dataset import Samples
 from idenet_train.evaluate import NAMING_RULE, evaluate, named_shares
 from idenet_train.losses import LossWeights
@@ -163,6 +165,7 @@ class Runner:
             "test": test,
             "model": model,
             "type_names": result.best.type_names,
+            "whether_threshold": model.cfg.whether_threshold,  # fitted on validation by presets off the base rate
         }
         if full:
             record["train_types"] = evaluate(model, self.split(train_on, "train", self.budget.max_train))
@@ -259,7 +262,7 @@ def run_experiments(
         "grid": grid,
         "ablation_scenario": ft,
         "ablation_ft": ablation_ft,
-        "whether_rule": "p_whether above each run's threshold, fitted on its validation pairs",
+        "whether_rule": whether_rule([run["whether_threshold"] for run in runner.runs]),
         "naming_rule": NAMING_RULE,
         "ablation_all": ablation_all,
         "tasks": tasks,
@@ -279,6 +282,15 @@ def run_experiments(
 OLD_NAMING_RULE = (
     "Yielding: smallest mean distance; Caution: smallest mean relative speed of the rest; Noticing: the remaining one"
 )
+
+
+def whether_rule(thresholds: list[float]) -> str:
+    """How the report's runs decided "interacting": at 0.5, or at thresholds fitted on validation (a preset
+    that trains off the true base rate, as ``small``, fits one per run)."""
+    if all(t == 0.5 for t in thresholds):
+        return "p_whether > 0.5"
+    fitted = f"{min(thresholds):.2f}-{max(thresholds):.2f}"
+    return f"p_whether above each run's threshold, fitted on its validation pairs ({fitted})"
 
 
 def _f(x: float | None) -> str:

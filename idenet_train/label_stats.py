@@ -42,6 +42,14 @@ from idenet_train.labels import (
 from idenet_train.maps import StopZone, stop_sources
 
 
+def stop_rule_note(has_map: bool, stop_positions: int) -> str | None:
+    """Why a scenario's stop rule labels nothing, if it does not (no map, or no stop positions in it): what
+    ``idenet label`` and ``idenet label-stats`` note, in one wording."""
+    if not has_map:
+        return "no map: the stop rule labels nothing"
+    return "the map has no stop positions: the stop rule labels nothing" if stop_positions == 0 else None
+
+
 @dataclass(frozen=True)
 class RecordingLabelStats:
     """Rule counts of one recording, over all its co-present pairs (before balancing)."""
@@ -100,11 +108,7 @@ class ScenarioLabelStats:
     @property
     def note(self) -> str | None:
         """Why the stop rule cannot label anything here, if it cannot (no map, or none of its stop positions)."""
-        if self.stop_sources is None:
-            return "no map: the stop rule labels nothing"
-        if self.stop_lines == 0:
-            return "the map has no stop positions: the stop rule labels nothing"
-        return None
+        return stop_rule_note(self.stop_sources is not None, self.stop_lines or 0)
 
     def total(self, name: str) -> int:
         """The sum of a count field of :class:`RecordingLabelStats` over the recordings."""

@@ -87,14 +87,15 @@ class PairScene:
 
 def snapshot_steps(result: PairResult, k: int = N_SNAPSHOTS) -> np.ndarray:
     """``k`` uniformly spaced steps, first and last included (fewer for short pairs), over the predicted
-    window widened by its own length on each side, or over the whole pair where it has no window or the
-    widened window covers it. A long pair (a parked car and one circling it) would otherwise show the
-    vehicles where nothing happens, and its window between two snapshots."""
+    window widened by its own length on each side (by ``k`` steps at least, so that a short window still
+    gets ``k`` distinct snapshots), or over the whole pair where it has no window or the widened window
+    covers it. A long pair (a parked car and one circling it) would otherwise show the vehicles where
+    nothing happens, and its window between two snapshots."""
     inside = np.flatnonzero([t is not None for t in result.types])
     first, last = 0, len(result.frames) - 1
     if len(inside):
-        length = int(inside[-1] - inside[0]) + 1
-        first, last = max(first, int(inside[0]) - length), min(last, int(inside[-1]) + length)
+        pad = max(int(inside[-1] - inside[0]) + 1, k)
+        first, last = max(first, int(inside[0]) - pad), min(last, int(inside[-1]) + pad)
     return np.unique(np.linspace(first, last, k).round().astype(np.int64))
 
 

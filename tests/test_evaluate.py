@@ -29,6 +29,20 @@ def test_longest_run_picks_the_longest_block_above_threshold():
     assert longest_run(np.zeros(4, bool)) == (-1, -1)
 
 
+def test_predict_reports_its_progress_after_every_batch_up_to_every_pair():
+    from idenet_train.evaluate import evaluate, predict
+    from idenet_train.model import PRESETS, IDENet
+
+    samples = make_samples(10, seed=1, min_len=8, max_len=14)
+    model = IDENet(PRESETS["small"])
+    seen: list[tuple[int, int]] = []
+    predict(model, samples, batch_size=4, progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(4, 10), (8, 10), (10, 10)]
+    seen.clear()  # evaluate's passes: the plain one and the rotated one for the types
+    evaluate(model, samples, batch_size=4, progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(4, 10), (8, 10), (10, 10)] * 2
+
+
 def test_iou_of_inclusive_windows():
     from idenet_infer.results import Window, window_iou
 

@@ -56,6 +56,21 @@ def test_experiments_write_every_table_with_paper_numbers_into_their_own_section
     # 3 blocks x 2 scenarios x 3 settings + 9 FT ablations + 12 all-scenario runs + 3 task + 4 input ablations
     assert len(results["runs"]) == 18 + 9 + 12 + 3 + 4
     assert json.loads(out.with_suffix(".json").read_text())["budget"]["epochs"] == 1
+    # what the report says of its runs is recorded with them: this base trains at the paper's balance, so
+    # every run decides at 0.5; the ablation ran on FT; the types were named by today's rule
+    from idenet_train.evaluate import NAMING_RULE
+
+    assert {run["whether_threshold"] for run in results["runs"]} == {0.5}
+    assert results["whether_rule"] == "p_whether > 0.5" and "whether = p_whether > 0.5," in text
+    assert results["ablation_scenario"] == "DR_USA_Roundabout_FT" and results["naming_rule"] == NAMING_RULE
+    assert "tested on the whole test split. Model:" in text
+
+
+def test_the_decision_rule_names_fitted_thresholds_with_their_range():
+    from idenet_train.experiments import whether_rule
+
+    assert whether_rule([0.5, 0.5]) == "p_whether > 0.5"
+    assert whether_rule([0.3, 0.28, 0.45]).endswith("fitted on its validation pairs (0.28-0.45)")
 
 
 def test_the_committed_report_opens_with_what_render_makes_of_its_json():

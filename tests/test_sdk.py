@@ -227,14 +227,14 @@ def test_a_missing_track_id_or_agent_type_is_refused_not_made_a_value(tagger: Ta
     frame["track_id"] = frame["track_id"].astype(float)
     frame.loc[5, "track_id"] = np.nan  # what pandas reads for an empty cell of an integer column
     for table in (frame, frame.astype({"track_id": "Int64"})):
-        with pytest.raises(IdenetError, match=r"row 7, column track_id: empty"):  # index 5: line 7 of a CSV
+        with pytest.raises(IdenetError, match=r"row 5, column track_id: empty"):  # df.iloc[5]
             tracks_from_columns(table)
     ids = [None if i == 5 else str(v) for i, v in enumerate(scenes.crossing(1.0)["track_id"])]
-    with pytest.raises(IdenetError, match=r"row 7, column track_id: empty"):
+    with pytest.raises(IdenetError, match=r"row 5, column track_id: empty"):
         tracks_from_columns(dict(scenes.crossing(1.0), track_id=ids))
     kinds = ["car"] * len(ids)
     kinds[5] = None
-    with pytest.raises(IdenetError, match=r"row 7, column agent_type: empty"):
+    with pytest.raises(IdenetError, match=r"row 5, column agent_type: empty"):
         tracks_from_columns(dict(scenes.crossing(1.0), agent_type=kinds))
 
 
@@ -276,6 +276,8 @@ def test_a_bad_value_in_a_table_in_memory_is_named_by_its_position_not_a_csv_lin
     pd = pytest.importorskip("pandas")
     with pytest.raises(IdenetError, match=r"<tracks>: row 7, column x"):
         tagger.tag(pd.DataFrame(columns))
+    with pytest.raises(IdenetError, match=r"<tracks>: row 7, column x"):  # one numbering, however it is read
+        tracks_from_columns(pd.DataFrame(columns))
     pd.DataFrame(columns).to_csv(tmp_path / "t.csv", index=False)
     with pytest.raises(IdenetError, match=r"t.csv: row 9, column x"):  # the file's line: header, then 1-based
         tagger.tag(tmp_path / "t.csv")

@@ -139,11 +139,14 @@ def test_profile_graph_splits_the_shipped_graphs_kernel_time_into_shares_that_ad
     assert main([str(path), "--passes", "1", "--top", "1000"]) == 0
     out = capsys.readouterr().out
     assert out.startswith(f"{path} with ") and "CPU-s per pass" in out
-    for title in ("operator", "module"):  # the loop's body counted once (it is 5-15 % of the time)
+    kernels, runs = (float(v) for v in re.search(r"kernel time ([\d.]+) s of ([\d.]+) s in onnxruntime", out).groups())
+    assert 0 < kernels <= runs  # the loop's body counted once: twice would pass the runs' own time
+    for title in ("operator", "module"):
         shares = _shares(out, title)
         assert sum(shares.values()) == pytest.approx(100.0, abs=0.05 * len(shares))  # each row rounded to 0.1 %
     operators, modules = _shares(out, "operator"), _shares(out, "module")
-    assert operators["LSTM"] > 0 and 0 < operators["Loop"] < modules[LOOP_BODY]  # the loop keeps its overhead
+    # the loop node keeps its own overhead, less than its body's kernels (counted with it, under its module)
+    assert operators["LSTM"] > 0 and 0 < operators["Loop"] < modules[LOOP_BODY] - operators["Loop"]
     assert modules[LOOP_BODY] > 0 and modules["interaction/blocks.0/temporal"] > 0
 
 
@@ -196,6 +199,39 @@ def test_false_waits_reads_the_recording_uncompressed_or_gzipped(tmp_path, suffi
     read = readings(pair, longest_standstills(pair, rule.stop_positive_s, rule.stop_speed_mps), tmp_path, rule)
     assert read["spot_rate"][0] == 1.0  # the four followers stop at its spot
     assert read["stops_ahead"][0] == 0.0  # ... first in their queues, none farther ahead
+
+
+def test_stacking_recalls_the_waits_of_a_recording_by_what_the_other_recordings_teach():
+    pytest.importorskip("sklearn")
+    from types import SimpleNamespace
+
+    from tools.false_waits import stacked_calls
+
+    rng = np.random.default_rng(0)
+    n = 400  # four recordings whose waits are negative exactly where the traffic stops ahead (share 1)
+    share = rng.integers(0, 2, n).astype(float)
+    whether = np.where(share > 0.5, 0, 1).astype(np.int8)
+    samples = SimpleNamespace(
+        whether=whether, scenario=np.full(n, "FT"), recording=np.repeat(["r0", "r1", "r2", "r3"], n // 4)
+    )
+    p_whether = np.full(n, 0.9, np.float32)  # the model calls every wait
+    calls = stacked_calls(samples, p_whether, p_whether > 0.5, share, use_share=True)
+    assert (calls == (whether == 1)).all()  # each recording's calls fitted on the other three
+    control = stacked_calls(samples, p_whether, p_whether > 0.5, share, use_share=False)
+    assert control.all() or not control.any()  # p_whether alone cannot tell them apart
+    share[:5] = np.nan  # no share: the model's call stands
+    assert stacked_calls(samples, p_whether, p_whether > 0.5, share, use_share=True)[:5].all()
+
+
+def test_false_waits_without_scikit_learn_is_one_line_before_the_work(monkeypatch, capsys):
+    import sys
+
+    import tools.false_waits
+
+    monkeypatch.setitem(sys.modules, "sklearn", None)  # as without the viz extra
+    monkeypatch.setattr(tools.false_waits, "resolve_cache", lambda *a: pytest.fail("read before the check"))
+    assert tools.false_waits.main([]) == 1
+    _one_line_error(capsys, "needs scikit-learn: pip install '.[train,viz]'")
 
 
 def test_the_others_stop_ahead_share_counts_first_stops_in_the_lane_ahead_against_those_at_the_spot():

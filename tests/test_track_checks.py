@@ -104,10 +104,10 @@ def test_unrecognised_agent_types_are_named_in_a_warning_and_agent_types_adds_th
 @pytest.mark.parametrize(
     ("column", "value", "message"),
     [
-        ("x", 1e30, "row 12, column x (track 1): 1e+30 m is not a coordinate"),
-        ("y", -1e79, "row 12, column y (track 1): -1e+79 m is not a coordinate"),
-        ("width", -1.8, "row 12, column width (track 1): -1.8 m is not a size"),
-        ("vx", 1e20, "row 12, column vx (track 1): 1e+20 m/s is not a speed"),
+        ("x", 1e30, "row 10, column x (track 1): 1e+30 m is not a coordinate"),
+        ("y", -1e79, "row 10, column y (track 1): -1e+79 m is not a coordinate"),
+        ("width", -1.8, "row 10, column width (track 1): -1.8 m is not a size"),
+        ("vx", 1e20, "row 10, column vx (track 1): 1e+20 m/s is not a speed"),
     ],
 )
 def test_values_no_recording_can_hold_are_refused_naming_track_and_row(scene, column, value, message):
@@ -120,10 +120,10 @@ def test_values_no_recording_can_hold_are_refused_naming_track_and_row(scene, co
 @pytest.mark.parametrize(
     ("column", "value", "message"),
     [
-        ("x", None, "a jump of 101 m in one frame (row 12, track 1)"),
-        ("vx", 150.0, "speed 150 m/s above 100 m/s (row 12, track 1)"),
-        ("width", 1e6, "width 1e+06 m above 50 m (row 12, track 1)"),
-        ("psi_rad", 90.0, "heading 90 outside ±2π: degrees in psi_rad? (row 12, track 1)"),
+        ("x", None, "a jump of 101 m in one frame (row 10, track 1)"),
+        ("vx", 150.0, "speed 150 m/s above 100 m/s (row 10, track 1)"),
+        ("width", 1e6, "width 1e+06 m above 50 m (row 10, track 1)"),
+        ("psi_rad", 90.0, "heading 90 outside ±2π: degrees in psi_rad? (row 10, track 1)"),
     ],
 )
 def test_implausible_values_are_warned_about_naming_track_and_row(scene, column, value, message):
@@ -176,7 +176,7 @@ def test_one_huge_cell_is_refused_or_ignored_without_gigabytes(tmp_path, scene):
 def test_an_empty_track_id_is_refused_naming_its_row(scene, blank):
     columns = {k: np.asarray(v).astype(object) if k == "track_id" else v for k, v in scene.items()}
     columns["track_id"][4] = blank
-    with pytest.raises(TrackFileError, match="row 6, column track_id: empty"):
+    with pytest.raises(TrackFileError, match="row 4, column track_id: empty"):  # a table's rows count from 0
         tracks_from_columns(columns)
 
 

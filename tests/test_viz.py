@@ -94,6 +94,8 @@ def test_a_long_pairs_snapshots_show_its_window_and_a_short_pairs_the_whole_pair
     steps = pair_plots.snapshot_steps(long)
     assert steps.tolist() == np.linspace(1970, 2059, 8).round().tolist()  # the window, 30 steps each side
     assert ((steps >= 2000) & (steps < 2030)).sum() >= 2
+    blink = replace_types(short, T, tuple("yielding" if t == 2000 else None for t in range(T)))
+    assert pair_plots.snapshot_steps(blink).tolist() == np.linspace(1992, 2008, 8).round().tolist()  # 8 distinct
     none = replace_types(short, T, (None,) * T)
     assert pair_plots.snapshot_steps(none).tolist() == np.linspace(0, T - 1, 8).round().tolist()
 

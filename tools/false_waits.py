@@ -6,7 +6,7 @@ Run from the repository root::
 
 For every pair of the split with a standstill longer than the stop rule's ``stop_positive_s`` (the longest
 of either car): the model's call and the rules' label sort it into false positives, stop-rule positives
-the model calls and negatives it leaves alone. For each group, three readings of the standing car:
+the model calls and negatives it leaves alone. For each group, six readings of the standing car:
 
 - **the map** (what the rule reads and the model does not): the distance along its heading to the map's
   stop line at the standstill's first step: within the rule's ``stop_reach_m`` (at the line), up to
@@ -26,13 +26,15 @@ the model calls and negatives it leaves alone. For each group, three readings of
 - **others stop ahead** (map-free, from the whole recording: a stop line learnt from where the traffic
   stops): of the other vehicles' first-in-queue stops (a standstill of at least ``AGAIN_S`` with no vehicle
   standing in the ``QUEUE_M`` box ahead) in its lane (within ``SPOT_M`` of its heading line, heading within
-  ``SPOT_DEG``), the share lying ``AHEAD_M`` ahead of it rather than within ``AT_SPOT_M`` of its spot; near 1
-  where the traffic stops at a line farther on, as for a car waiting short of it.
+  ``SPOT_DEG``), the share lying ``AT_SPOT_M`` to ``AHEAD_M`` ahead of it rather than within ``AT_SPOT_M``
+  of its spot; near 1 where the traffic stops at a line farther on, as for a car waiting short of it.
 
-Then the best F1 a veto of the model's calls by the spot's stop rate reaches (cuts 0.05-0.5). If the
-map-free readings separated the groups, a recording-level input could buy precision; the table says
-whether they do. About 1 minute for the validation split on the 2-core VM (the recordings are read from
-the INTERACTION root, ``--root``, as ``.csv`` or ``.csv.gz``).
+Then the best F1 that vetoes of the model's calls by the map-free readings reach (the spot's stop rate,
+standing again, the crossing distance, the others' stops ahead), and the F1 of the others-stop-ahead share
+stacked on ``p_whether`` by a logistic regression fitted on the other recordings (``stacked_calls``; needs
+scikit-learn, the ``viz`` extra). If the map-free readings separated the groups, a recording-level input
+could buy precision; the table says whether they do. About 1.5 minutes for the validation split on the
+2-core VM (the recordings are read from the INTERACTION root, ``--root``, as ``.csv`` or ``.csv.gz``).
 """
 
 from __future__ import annotations
@@ -68,7 +70,8 @@ from tools._cli import interruptible  # noqa: E402
 SPOT_M, SPOT_DEG = 2.0, 30.0
 #: A vehicle that drops below this speed (m/s) at the spot stopped there.
 STOP_MPS = 1.0
-#: A spot passed by fewer vehicles than this has no stop rate.
+#: A spot passed by fewer vehicles than this has no stop rate; a lane with fewer first-in-queue stops (at
+#: the spot and ahead together) no others-stop-ahead share.
 MIN_PASSING = 4
 #: Depth (m) of the box ahead in which a standing third vehicle makes the car queued.
 QUEUE_M = 10.0
@@ -297,6 +300,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--root", type=Path, default=None, help="INTERACTION root (default: $IDENET_DATA)")
     parser.add_argument("--split", choices=("train", "val", "test"), default="val")
     args = parser.parse_args(argv)
+    try:
+        import sklearn  # noqa: F401  (stacked_calls' logistic regression), missed before the minutes of reading
+    except ImportError:
+        print("error: tools/false_waits.py needs scikit-learn: pip install '.[train,viz]'", file=sys.stderr)
+        return 1
     try:
         import torch
 

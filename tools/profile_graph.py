@@ -7,9 +7,11 @@ Run from the repository root::
     python tools/profile_graph.py \
         ../shared/interaction/recorded_trackfiles/DR_USA_Roundabout_FT/vehicle_tracks_000.csv.gz
 
-The loop's subgraph nodes are counted as themselves (the loop node keeps only its own overhead), so the
-shares add up to the kernel time of the whole graph. One pass tags the recording (and records its
-batches), then ``--passes`` profiled passes run them again. Nothing is written but a temporary file.
+The loop's subgraph nodes are counted as themselves and the loop node keeps only its own overhead (both
+under the loop's module), so the shares add up to the kernel time of the whole graph. One pass tags the
+recording (and records its batches), an unprofiled pass warms the session up, then ``--passes`` profiled
+passes run the batches again; their CPU seconds include the profiler's own cost. Nothing is written but a
+temporary file.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import collections
 import json
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,18 +34,20 @@ from tools._cli import interruptible
 #: A node whose name holds no module path is counted under this: the preprocessing, pooling and outputs,
 #: and nodes onnxruntime fused out of a module's (a GELU of the MLP's pieces is named ``Gelu_token_1``).
 GRAPH_LEVEL = "(no module: preprocessing, pooling, outputs, fused nodes)"
-LOOP_BODY = "(the path features' block loop: O(T^2))"
+LOOP_BODY = "(the path features' block loop and its overhead: O(T^2))"
 
 
 @dataclass(frozen=True)
 class Profile:
     """Kernel microseconds per pass by node, each node's operator and module, the CPU seconds per pass, the
-    batches and the steps of each pair that ran."""
+    microseconds of onnxruntime's runs per pass (the kernels' time cannot exceed them), the batches and the
+    steps of each pair that ran."""
 
     node_us: dict[str, float]
     op: dict[str, str]
     module: dict[str, str]
     cpu_s: float
+    run_us: float
     batches: int
     steps: np.ndarray
 
@@ -82,8 +87,6 @@ def module_of(node: str, body: set[str]) -> str:
 def profile(recording: Path, model: Path, passes: int) -> Profile:
     """Tag ``recording`` once with ``model``, keeping its batches, then profile ``passes`` runs of them
     after one unprofiled warm-up run (its events are dropped: the first calls grow the memory arena)."""
-    import time
-
     from idenet_infer import Tagger
     from idenet_infer.tagger import _read_model, _session
 
@@ -121,7 +124,9 @@ def profile(recording: Path, model: Path, passes: int) -> Profile:
     for node in [n for n, o in op.items() if o == "Loop"]:  # its time holds its body's: keep the overhead
         node_us[node] -= sum(us for n, us in node_us.items() if n in body)
     steps = np.concatenate([f["mask"].sum(axis=1) for f in batches]) if batches else np.zeros(0, np.int64)
-    return Profile(dict(node_us), op, {n: module_of(n, body) for n in node_us}, cpu, len(batches), steps)
+    module = {n: LOOP_BODY if op[n] == "Loop" else module_of(n, body) for n in node_us}
+    run_us = sum(e["dur"] for e in runs[len(batches) :]) / passes
+    return Profile(dict(node_us), op, module, cpu, run_us, len(batches), steps)
 
 
 def table(title: str, rows: dict[str, float], total: float, top: int, label: dict[str, str] | None = None) -> str:
@@ -159,8 +164,9 @@ def main(argv: list[str] | None = None) -> int:
     nodes = dict(sorted(found.node_us.items(), key=lambda kv: -kv[1]))
     print(
         f"{args.recording} with {model}: {len(found.steps):,} pairs in {found.batches} batches (median "
-        f"{np.median(found.steps):g} steps, the longest {found.steps.max()}); {found.cpu_s:.3f} CPU-s per pass, "
-        f"kernel time {total / 1e6:.3f} s ({len(nodes)} nodes); the block loop "
+        f"{np.median(found.steps):g} steps, the longest {found.steps.max()}); {found.cpu_s:.3f} CPU-s per pass "
+        f"(profiled), kernel time {total / 1e6:.3f} s of {found.run_us / 1e6:.3f} s in onnxruntime's runs "
+        f"({len(nodes)} nodes); the block loop "
         f"{found.total(found.module).get(LOOP_BODY, 0.0) / total:.1%}"
     )
     for title, rows, label in (
