@@ -17,6 +17,7 @@ temporary file.
 from __future__ import annotations
 
 import argparse
+import bisect
 import collections
 import json
 import sys
@@ -59,18 +60,6 @@ class Profile:
         return dict(sorted(sums.items(), key=lambda kv: -kv[1]))
 
 
-def loop_body_nodes(model: Path) -> set[str]:
-    """The names of the nodes inside ``model``'s subgraphs (the path features' block loop)."""
-    import onnx
-
-    names: set[str] = set()
-    for node in onnx.load(model).graph.node:
-        for attribute in node.attribute:
-            if attribute.type == onnx.AttributeProto.GRAPH:
-                names |= {inner.name for inner in attribute.g.node}
-    return names
-
-
 def module_of(node: str, body: set[str]) -> str:
     """The model code's module a node comes from, read from its name: the top module
     (``/what_head/conv2/Conv`` -> ``what_head``), for the encoder its part (``interaction/embed``) or block
@@ -100,7 +89,6 @@ def profile(recording: Path, model: Path, passes: int) -> Profile:
 
     tagger.run = keep  # the tag's own batches: pruning, length buckets and padding as idenet-tag runs them
     tagger.tag(recording)
-    body = loop_body_nodes(model)
     with tempfile.TemporaryDirectory() as folder:
         session = _session(_read_model(model), model, 1, profile_prefix=str(Path(folder) / "profile"))
         for feeds in batches:
@@ -113,16 +101,22 @@ def profile(recording: Path, model: Path, passes: int) -> Profile:
         events = json.loads(Path(session.end_profiling()).read_text())
     runs = [e for e in events if e.get("name") == "model_run"]
     warm = runs[len(batches) - 1]["ts"] + runs[len(batches) - 1]["dur"] if batches else 0
+    kernels = [e for e in events if e.get("cat") == "Node" and e["name"].endswith("_kernel_time") and e["ts"] >= warm]
+    op = {e["name"].removesuffix("_kernel_time"): e.get("args", {}).get("op_name", "?") for e in kernels}
+    # a subgraph's nodes run inside their loop's kernel span: found by time, not by their names, which
+    # onnxruntime may change inside the loop; the loop's own time holds theirs, so it keeps the rest
+    loops = sorted((e["ts"], e["ts"] + e["dur"], e["name"].removesuffix("_kernel_time")) for e in kernels
+                   if op[e["name"].removesuffix("_kernel_time")] == "Loop")  # fmt: skip
+    starts = [start for start, _, _ in loops]
     node_us: dict[str, float] = collections.defaultdict(float)
-    op: dict[str, str] = {}
-    for event in events:
-        name = event.get("name", "")
-        if event.get("cat") == "Node" and name.endswith("_kernel_time") and event["ts"] >= warm:
-            node = name.removesuffix("_kernel_time")
-            node_us[node] += event["dur"] / passes
-            op[node] = event.get("args", {}).get("op_name", "?")
-    for node in [n for n, o in op.items() if o == "Loop"]:  # its time holds its body's: keep the overhead
-        node_us[node] -= sum(us for n, us in node_us.items() if n in body)
+    body: set[str] = set()
+    for event in kernels:
+        node = event["name"].removesuffix("_kernel_time")
+        node_us[node] += event["dur"] / passes
+        k = bisect.bisect_right(starts, event["ts"]) - 1
+        if op[node] != "Loop" and k >= 0 and event["ts"] < loops[k][1]:
+            body.add(node)
+            node_us[loops[k][2]] -= event["dur"] / passes
     steps = np.concatenate([f["mask"].sum(axis=1) for f in batches]) if batches else np.zeros(0, np.int64)
     module = {n: LOOP_BODY if op[n] == "Loop" else module_of(n, body) for n in node_us}
     run_us = sum(e["dur"] for e in runs[len(batches) :]) / passes
