@@ -39,8 +39,9 @@ def user_errors() -> Iterator[None]:
         fail(str(err))
 
 
-#: What an interrupted ``idenet-tag`` run leaves: folder runs keep their finished recordings.
-TAG_INTERRUPTED = "interrupted: finished work is kept; rerun the same command to resume"
+#: What an interrupted ``idenet-tag`` run leaves: no output half-written (a file run writes its outputs only
+#: at the end), and a folder run keeps its finished recordings.
+TAG_INTERRUPTED = "interrupted: nothing half-written; a folder run keeps its finished recordings (rerun to resume)"
 
 
 def run(app: typer.Typer, interrupted_note: str = TAG_INTERRUPTED) -> NoReturn:

@@ -84,8 +84,13 @@ def _nearest_existing(path: Path) -> Path:
     return path
 
 
-def parse_pairs(text: str, ids: Iterable[str] = (), option: str = "--pairs") -> list[tuple[str, str]]:
+def parse_pairs(
+    text: str, ids: Iterable[str] = (), option: str = "--pairs", *, allow_self: bool = False
+) -> list[tuple[str, str]]:
     """``"12-15,3-9"`` -> ``[("12", "15"), ("3", "9")]``; raises ``ValueError`` naming the bad item.
+
+    A track paired with itself is refused unless ``allow_self`` (``idenet-tag --pairs``, where the SDK skips
+    it with its reason and tags the others, as it does any pair that cannot be tagged).
 
     An id may hold a ``-`` itself (``-1--2``, ``A-1-B-2``): the item is split at the ``-`` that leaves two
     of the recording's ``ids`` (given once it is read), else at the first ``-`` that leaves two ids; an item
@@ -106,7 +111,7 @@ def parse_pairs(text: str, ids: Iterable[str] = (), option: str = "--pairs") -> 
             readings = " or ".join(f"{a!r} and {b!r}" for a, b in named)
             raise ValueError(f"{option}: {item!r} is ambiguous: it names {readings}")
         a, b = named[0] if named else splits[0]
-        if a == b:
+        if a == b and not allow_self:
             raise ValueError(f"{option}: {item!r} pairs a track with itself")
         pairs.append((a, b))
     return pairs

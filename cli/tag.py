@@ -134,7 +134,7 @@ def _tag_loaded(tagger: Tagger, tracks: Tracks | Cases, options: TagOptions) -> 
 
     wanted = None
     if options.pairs is not None:  # split each item where it names two of the recording's ids (every case's)
-        wanted = parse_pairs(options.pairs, {str(i) for i in tracks.ids})
+        wanted = parse_pairs(options.pairs, {str(i) for i in tracks.ids}, allow_self=True)
     with _bar("tagging", "pairs") as bar:
         task = bar.add_task("tag", total=None)
         results = tagger.tag(

@@ -90,7 +90,7 @@ def build_options(
             if path is not None:
                 check_not_input(path, option, [recording, model, map_path])
     if pairs:
-        parse_pairs(pairs)  # malformed items: refused now, after the checks above (their messages first)
+        parse_pairs(pairs, allow_self=True)  # malformed items: refused now, after the checks above
     return options
 
 

@@ -65,8 +65,8 @@ def usable_pairs(
     unknown track, a track paired with itself, too few common frames, or a pair named before in either
     order: one row per pair).
 
-    Raises :class:`~idenet_infer.errors.IdenetError` with the reason of the first pair when no pair can be
-    tagged.
+    Raises :class:`~idenet_infer.errors.IdenetError` when no pair can be tagged, with every pair's reason
+    (the first five): a user who named several learns at once what is wrong with each.
     """
     if isinstance(wanted, (str, bytes)):  # "12-15" would iterate as the characters "1", "2", ...
         raise IdenetError(f"pairs is text ({wanted!r}); give (track_id_1, track_id_2) tuples, e.g. [(12, 15)]")
@@ -75,7 +75,6 @@ def usable_pairs(
     first, last = track_frame_ranges(tracks)
     good: list[tuple[object, object]] = []
     bad: list[tuple[object, object, str]] = []
-    errors: list[IdenetError] = []
     named: set[tuple[int, int]] = set()  # a pair is tagged once, whichever order it is named in
     for item in wanted:
         a, b = _two_ids(item)
@@ -84,13 +83,11 @@ def usable_pairs(
         if unknown:
             reason = f"track {unknown[0]} is not in {tracks.source}"
             bad.append((a, b, reason))
-            errors.append(IdenetError(reason))
             continue
         i, j = position[ids[0]], position[ids[1]]
         if i == j or (min(i, j), max(i, j)) in named:
             reason = f"pairs track {a} with itself" if i == j else f"pair {a}-{b} is named before"
             bad.append((a, b, reason))
-            errors.append(IdenetError(reason))
             continue
         named.add((min(i, j), max(i, j)))
         shared = int(min(last[i], last[j]) - max(first[i], first[j]) + 1)
@@ -100,13 +97,14 @@ def usable_pairs(
                 f"--min-overlap {min_overlap_s:g} s"
             )
             bad.append((a, b, reason))
-            errors.append(IdenetError(reason))
             continue
         good.append((ids[0], ids[1]))
     if not good:
-        if errors:
-            raise errors[0]
-        raise IdenetError("no pairs given")
+        reasons = [reason for _, _, reason in bad]
+        if len(reasons) > 1:
+            more = f"; and {len(reasons) - 5} more" if len(reasons) > 5 else ""
+            raise IdenetError(f"none of the {len(reasons)} pairs can be tagged: {'; '.join(reasons[:5])}{more}")
+        raise IdenetError(reasons[0] if reasons else "no pairs given")
     return pairs_by_ids(tracks, good, min_frames), bad
 
 

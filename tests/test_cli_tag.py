@@ -117,6 +117,16 @@ def test_pairs_option_tags_only_the_named_pairs(recording: Path, tmp_path: Path)
     assert [(r["track_id_1"], r["track_id_2"]) for r in read_csv(out)] == [("01", "02"), ("21", "22")]
 
 
+def test_a_track_paired_with_itself_is_skipped_with_its_reason_and_the_others_tagged(
+    recording: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "events.csv"
+    result = invoke(recording, "--pairs", "01-02,01-01", "--out", out)
+    assert result.exit_code == 0, result.stderr
+    assert "skipped pair 01-01: pairs track 01 with itself" in result.stderr
+    assert [(r["track_id_1"], r["track_id_2"]) for r in read_csv(out)] == [("01", "02")]
+
+
 def test_min_overlap_drops_pairs_sharing_less_time(recording: Path, tmp_path: Path) -> None:
     out = tmp_path / "events.csv"
     assert invoke(recording, "--min-overlap", 14.5, "--out", out).exit_code == 0
@@ -204,7 +214,8 @@ def test_help_shows_flags_as_flags_and_value_options_with_their_type() -> None:
         (["{rec}", "--threads", "0"], ["--threads must be from 1 to 1024, got 0"]),
         (["{rec}", "--min-overlap", "-1"], ["--min-overlap must be"]),
         (["{rec}", "--pairs", "01-"], ["'01-' is not TRACK_ID-TRACK_ID"]),
-        (["{rec}", "--pairs", "01-01"], ["pairs a track with itself"]),
+        (["{rec}", "--pairs", "01-01"], ["pairs track 01 with itself"]),
+        (["{rec}", "--pairs", "01-01,01-99"], ["none of the 2 pairs can be tagged: pairs track 01 with", "; track 99"]),
         (["{rec}", "--pairs", "01-99"], ["track 99 is not in"]),
         (["{rec}", "--out", "{tmp}/events.txt"], ["must end in .csv or .json"]),
         (["{rec}", "--out", "{tmp}/nowhere/events.csv"], ["does not exist"]),

@@ -165,6 +165,10 @@ def test_pairs_can_be_named_by_id_and_unknown_ids_are_refused(tagger: Tagger, mi
     assert [(p.track_id_1, p.track_id_2) for p in results] == [("01", "02"), ("31", "32")]
     with pytest.raises(IdenetError, match="track 99 is not in"):
         tagger.tag(mixed_recording, [("01", "99")])
+    unknown = [("01", str(90 + k)) for k in range(7)]  # none can be tagged: every reason, the first five shown
+    shown = r"^none of the 7 pairs can be tagged: track 90 .*track 94 [^;]*; and 2 more$"
+    with pytest.raises(IdenetError, match=shown):
+        tagger.tag(mixed_recording, unknown)
 
 
 def test_a_pair_is_tagged_once_however_often_it_is_named_and_never_with_itself(tagger: Tagger, mixed_recording) -> None:
