@@ -121,13 +121,16 @@ def tag_dataset(
         DatasetError: before tagging anything: ``workers`` below 1, ``out`` of another suffix, a missing
             extra (pyarrow for Parquet, ray for ``ray_address``), no ``root`` or no recordings under it,
             two files that are the same recording (``000.csv`` and ``000.csv.gz``), ``out`` naming an
-            input, another run on the same ``out``, or parts of another model or settings.
+            input, another run on the same ``out``, or parts of another model or settings; or a call while
+            a spawned worker imports the calling script (no ``if __name__ == "__main__":`` around it).
         ModelError: ``model`` is not a usable IDE-Net model.
         KeyboardInterrupt: Ctrl-C, SIGTERM or SIGHUP; finished parts are kept, no table is merged.
 
     Example:
         >>> report = tag_dataset("interaction/", "events.parquet", workers=8)  # doctest: +SKIP
     """
+    if getattr(multiprocessing.current_process(), "_inheriting", False):  # multiprocessing's own bootstrap flag
+        raise DatasetError(SPAWN_GUARD)
     out = Path(out)
     if workers < 1:
         raise DatasetError(f"workers must be at least 1, got {workers}")
@@ -254,6 +257,14 @@ def _tag_in_worker(path: Path, min_overlap_s: float, agent_types: tuple[str, ...
     return tag_recording(_worker_tagger, path, min_overlap_s, agent_types)
 
 
+#: Why a worker that re-ran the calling script stops: spawned workers import it again, and a call at its top
+#: level would start the whole run in each of them (and fail on the run's lock, a misleading reason).
+SPAWN_GUARD = (
+    "tag_dataset was called while a worker process imported the calling script: call it under "
+    '`if __name__ == "__main__":` (workers are spawned, and each imports the script again)'
+)
+
+
 def _run_pool(
     todo: list[Recording],
     model: str | os.PathLike | None,
@@ -276,7 +287,7 @@ def _run_pool(
             try:
                 outcome = future.result()
             except BrokenProcessPool:
-                outcome = f"{rec.path}: the worker process died (out of memory or killed)"
+                outcome = f"{rec.path}: the worker process died (out of memory, killed, or its error above)"
             yield rec, outcome
     except BaseException:  # Ctrl-C, a signal or a failed write: stop the workers now, keep what is written
         stop_pool(pool)

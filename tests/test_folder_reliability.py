@@ -195,8 +195,24 @@ def _slow_dataset(root: Path) -> int:
 RUN = """
 import sys
 from idenet_infer.dataset_tagging import tag_dataset
-tag_dataset(sys.argv[1], sys.argv[2], workers=2)
+report = tag_dataset(sys.argv[1], sys.argv[2], workers=2)
 """
+
+
+def test_a_script_calling_tag_dataset_without_the_main_guard_is_told_why_its_workers_stop(dataset, tmp_path):
+    """Spawned workers import the calling script again: a call at its top level would start the run in each
+    (and fail on the run's lock); it stops there, saying what to write."""
+    root, files = dataset
+    script = tmp_path / "tag_all.py"  # no `if __name__ == "__main__":`
+    script.write_text(RUN + "print(len(report.done), len(report.failed), report.failed[0].reason)\n")
+    run = subprocess.run(
+        [sys.executable, str(script), str(root), str(tmp_path / "events.csv")],
+        cwd=REPO, env=ENV, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert 'call it under `if __name__ == "__main__":`' in run.stderr  # each worker's own error
+    assert "another run" not in run.stderr  # the lock's misleading reason
+    assert run.stdout.startswith(f"0 {len(files)} ") and "worker process died" in run.stdout
+    assert "its error above" in run.stdout
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
