@@ -47,12 +47,12 @@ def quantize_int8(model: onnx.ModelProto) -> onnx.ModelProto:
         quantized = onnx.load(dst)
     quantized.ir_version = IR_VERSION
     del quantized.metadata_props[:]
-    changed = {PREFIX + "quantization": "dynamic-int8"}
     for prop in model.metadata_props:
-        if prop.key == PREFIX + "model_version":
-            changed[prop.key] = json.loads(prop.value) + INT8_SUFFIX
-    for prop in model.metadata_props:
-        value = json.dumps(changed[prop.key]) if prop.key in changed else prop.value
+        value = prop.value
+        if prop.key == PREFIX + "quantization":
+            value = json.dumps("dynamic-int8")
+        elif prop.key == PREFIX + "model_version":
+            value = json.dumps(json.loads(prop.value) + INT8_SUFFIX)
         quantized.metadata_props.add(key=prop.key, value=value)
     quantized.producer_name, quantized.doc_string = model.producer_name, model.doc_string
     onnx.checker.check_model(quantized)

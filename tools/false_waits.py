@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -363,21 +364,18 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown_row(row))
     base = detection_metrics(samples.whether, decided)["f1"]
     zone_end = rule.stop_reach_m + rule.front_zone_depth_m
-    vetoes = {cut: decided & ~(read["spot_rate"] < cut) for cut in np.arange(0.05, 0.501, 0.05)}
-    scored = {cut: detection_metrics(samples.whether, d)["f1"] for cut, d in vetoes.items()}
-    cut = max(scored, key=lambda k: scored[k])
+    cut, spot_f1 = best_veto(samples.whether, decided, lambda c: read["spot_rate"] < c, np.arange(0.05, 0.501, 0.05))
     again = detection_metrics(samples.whether, decided & ~(read["again_m"] <= zone_end))["f1"]
-    far = {m: decided & ~(read["cross_m"] > m) for m in range(10, 31, 2)}  # NaN (no crossing) is never vetoed
-    far_f1 = {m: detection_metrics(samples.whether, d)["f1"] for m, d in far.items()}
-    best_m = max(far_f1, key=lambda k: far_f1[k])
-    ahead = {cut: decided & ~(read["stops_ahead"] > cut) for cut in np.arange(0.5, 0.951, 0.05)}  # NaN: no veto
-    ahead_f1 = {cut: detection_metrics(samples.whether, d)["f1"] for cut, d in ahead.items()}
-    best_ahead = max(ahead_f1, key=lambda k: ahead_f1[k])
+    # NaN (no crossing, no share) is never vetoed
+    best_m, far_f1 = best_veto(samples.whether, decided, lambda m: read["cross_m"] > m, range(10, 31, 2))
+    best_ahead, ahead_f1 = best_veto(
+        samples.whether, decided, lambda c: read["stops_ahead"] > c, np.arange(0.5, 0.951, 0.05)
+    )
     print()
-    print(f"every-pair F1 {base:.4f}; best veto by the spot's stop rate (cut {cut:.2f}): {scored[cut]:.4f}; ", end="")
+    print(f"every-pair F1 {base:.4f}; best veto by the spot's stop rate (cut {cut:.2f}): {spot_f1:.4f}; ", end="")
     print(f"veto where the car stands again ahead: {again:.4f}; ", end="")
-    print(f"best veto where the other crosses farther ahead (beyond {best_m} m): {far_f1[best_m]:.4f}; ", end="")
-    print(f"best veto where the others stop ahead (share above {best_ahead:.2f}): {ahead_f1[best_ahead]:.4f}")
+    print(f"best veto where the other crosses farther ahead (beyond {best_m} m): {far_f1:.4f}; ", end="")
+    print(f"best veto where the others stop ahead (share above {best_ahead:.2f}): {ahead_f1:.4f}")
     with_share, without = (stacked_calls(samples, p_whether, decided, read["stops_ahead"], s) for s in (True, False))
     print(
         f"stacked on p_whether, fitted on the other recordings: with the others-stop-ahead share "
@@ -385,6 +383,16 @@ def main(argv: list[str] | None = None) -> int:
         f"{detection_metrics(samples.whether, without)['f1']:.4f}"
     )
     return 0
+
+
+def best_veto(
+    whether: np.ndarray, decided: np.ndarray, vetoed: Callable[[float], np.ndarray], cuts: Iterable[float]
+) -> tuple[float, float]:
+    """The cut whose veto of the model's ``decided`` calls (``vetoed(cut)``: the pairs it takes back) scores
+    the best every-pair F1, the first on a tie, and that F1."""
+    scored = {cut: detection_metrics(whether, decided & ~vetoed(cut))["f1"] for cut in cuts}
+    best = max(scored, key=lambda k: scored[k])
+    return best, scored[best]
 
 
 def stacked_calls(

@@ -9,9 +9,9 @@ Run from the repository root::
 
 The loop's subgraph nodes are counted as themselves and the loop node keeps only its own overhead (both
 under the loop's module), so the shares add up to the kernel time of the whole graph. One pass tags the
-recording (and records its batches), an unprofiled pass warms the session up, then ``--passes`` profiled
-passes run the batches again; their CPU seconds include the profiler's own cost. Nothing is written but a
-temporary file.
+recording (and records its batches), a pass whose events are dropped warms the session up, then
+``--passes`` profiled passes run the batches again; their CPU seconds include the profiler's own cost.
+Nothing is written but a temporary file.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def module_of(node: str, body: set[str]) -> str:
 
 def profile(recording: Path, model: Path, passes: int) -> Profile:
     """Tag ``recording`` once with ``model``, keeping its batches, then profile ``passes`` runs of them
-    after one unprofiled warm-up run (its events are dropped: the first calls grow the memory arena)."""
+    after one warm-up run whose events are dropped (the first calls grow the memory arena)."""
     from idenet_infer import Tagger
     from idenet_infer.tagger import _read_model, _session
 
@@ -101,17 +101,19 @@ def profile(recording: Path, model: Path, passes: int) -> Profile:
         events = json.loads(Path(session.end_profiling()).read_text())
     runs = [e for e in events if e.get("name") == "model_run"]
     warm = runs[len(batches) - 1]["ts"] + runs[len(batches) - 1]["dur"] if batches else 0
-    kernels = [e for e in events if e.get("cat") == "Node" and e["name"].endswith("_kernel_time") and e["ts"] >= warm]
-    op = {e["name"].removesuffix("_kernel_time"): e.get("args", {}).get("op_name", "?") for e in kernels}
+    kernels = [  # (node, event) of every kernel run after the warm-up
+        (e["name"].removesuffix("_kernel_time"), e)
+        for e in events
+        if e.get("cat") == "Node" and e["name"].endswith("_kernel_time") and e["ts"] >= warm
+    ]
+    op = {node: e.get("args", {}).get("op_name", "?") for node, e in kernels}
     # a subgraph's nodes run inside their loop's kernel span: found by time, not by their names, which
     # onnxruntime may change inside the loop; the loop's own time holds theirs, so it keeps the rest
-    loops = sorted((e["ts"], e["ts"] + e["dur"], e["name"].removesuffix("_kernel_time")) for e in kernels
-                   if op[e["name"].removesuffix("_kernel_time")] == "Loop")  # fmt: skip
+    loops = sorted((e["ts"], e["ts"] + e["dur"], node) for node, e in kernels if op[node] == "Loop")
     starts = [start for start, _, _ in loops]
     node_us: dict[str, float] = collections.defaultdict(float)
     body: set[str] = set()
-    for event in kernels:
-        node = event["name"].removesuffix("_kernel_time")
+    for node, event in kernels:
         node_us[node] += event["dur"] / passes
         k = bisect.bisect_right(starts, event["ts"]) - 1
         if op[node] != "Loop" and k >= 0 and event["ts"] < loops[k][1]:
